@@ -1,0 +1,1 @@
+"""The ``hopperhet`` command line (installed as :mod:`hopperhet.cli`)."""

@@ -1,0 +1,35 @@
+"""Root of the ``hopperhet`` command line: registers the commands and nothing else.
+
+Each command module imports the heavy libraries (Taichi, h5py, matplotlib) inside its
+function, so ``hopperhet --help`` answers without importing them.
+"""
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer(
+    name="hopperhet",
+    help="Event-driven simulation of dense granular hopper flow and its heterogeneous dynamics.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _register() -> None:
+    for name in ("simulate", "analyze", "calibrate", "sweep", "figures"):
+        try:
+            module = __import__(f"hopperhet.cli.{name}", fromlist=[name])
+        except ModuleNotFoundError as exc:  # a command not built yet
+            if exc.name != f"hopperhet.cli.{name}":
+                raise
+            continue
+        app.command(name)(getattr(module, name))
+
+
+_register()
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

@@ -1,0 +1,351 @@
+"""Simulation configuration: frozen dataclasses validated on construction, read from TOML.
+
+Units (MODEL.md): smaller diameter d_s = 1, smaller mass m_s = 1, gravity g = 1, time
+sqrt(d_s / g).  Every number a scene uses lives here, never as a literal in a kernel.
+Parameters marked *assumed* are not given by the paper; they are recorded as such in every
+output file (see :data:`ASSUMED`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+SCENES = ("hopper", "box")
+
+#: Parameters that the paper leaves open; their defaults are this project's assumptions.
+ASSUMED = {
+    "particles.fraction_small": "50:50 number fraction (MODEL.md, assumed)",
+    "particles.mass_exponent": "mass proportional to area, m = d^2 (MODEL.md, assumed)",
+    "collisions.wall_normal_restitution": "wall normal restitution 1 (MODEL.md, assumed)",
+    "collisions.v_min_wall": "a disk leaves a wall at least at v_min = 1e-6 (resting-contact guard, assumed)",
+    "hopper.width": "channel width W = 25 (MODEL.md, assumed)",
+    "hopper.funnel_angle": "funnel walls at 45 degrees (MODEL.md, assumed)",
+    "hopper.opening": "opening width D, calibrated against v_f (MODEL.md, assumed)",
+    "hopper.insert_height": "re-insertion height above the free surface (assumed)",
+    "hopper.keep_exit_velocity": "re-inserted disks start at rest (MODEL.md, assumed)",
+    "hopper.outlet_rule": "reflection v_y -> |v_y| with probability p at the opening line (assumed)",
+    "corner.rule": "opening edges collide as zero-radius corners with the wall rule (assumed)",
+}
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or outside its allowed range.
+
+    ``parameter`` names the dotted key (``collisions.mu``), ``allowed`` the range.
+    """
+
+    def __init__(self, parameter: str, value: Any, allowed: str):
+        self.parameter, self.value, self.allowed = parameter, value, allowed
+        super().__init__(f"{parameter} = {value!r} is not allowed: expected {allowed}")
+
+
+def _coerce_floats(obj) -> None:
+    """Store ints given for float fields as floats (frozen dataclass, so via object.__setattr__)."""
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if f.type in ("float", float) and isinstance(v, int) and not isinstance(v, bool):
+            object.__setattr__(obj, f.name, float(v))
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(name, value, "a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(name, value, "a finite number")
+    return value
+
+
+def _check_range(name: str, value: Any, lo: float, hi: float, *, lo_open=False, hi_open=False) -> float:
+    v = _finite(name, value)
+    bad_lo = v <= lo if lo_open else v < lo
+    bad_hi = v >= hi if hi_open else v > hi
+    if bad_lo or bad_hi:
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        raise ConfigError(name, value, f"a number in {lb}{lo:g}, {hi:g}{rb}")
+    return v
+
+
+def _check_int(name: str, value: Any, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(name, value, f"an integer in [{lo}, {hi}]")
+    if not lo <= value <= hi:
+        raise ConfigError(name, value, f"an integer in [{lo}, {hi}]")
+    return value
+
+
+@dataclass(frozen=True)
+class Particles:
+    """Bidisperse disks: ``n`` disks, diameters ``d_small`` and ``d_large`` (d_s units).
+
+    Mass m = d**mass_exponent (mass_exponent = 2: mass proportional to area, 2D density 1/d_s^2).
+    """
+
+    n: int = 1000
+    d_small: float = 1.0
+    d_large: float = 1.2
+    fraction_small: float = 0.5
+    mass_exponent: float = 2.0
+
+    def __post_init__(self):
+        _coerce_floats(self)
+        _check_int("particles.n", self.n, 1, 10_000_000)
+        _check_range("particles.d_small", self.d_small, 0.0, 1e3, lo_open=True)
+        _check_range("particles.d_large", self.d_large, 0.0, 1e3, lo_open=True)
+        if self.d_large < self.d_small:
+            raise ConfigError("particles.d_large", self.d_large, f"a diameter >= d_small = {self.d_small}")
+        _check_range("particles.fraction_small", self.fraction_small, 0.0, 1.0)
+        _check_range("particles.mass_exponent", self.mass_exponent, 0.0, 3.0)
+
+    @property
+    def d_max(self) -> float:
+        return self.d_large
+
+
+@dataclass(frozen=True)
+class Collisions:
+    """Collision rules of MODEL.md.
+
+    Disk-disk: relative normal velocity reversed and scaled by ``mu`` unless the approach
+    speed is below ``v_cut`` (then elastic).  Disk-wall: tangential velocity scaled by
+    ``mu_wall``, normal velocity by ``wall_normal_restitution``; elastic below ``v_cut``.
+    """
+
+    mu: float = 0.8
+    mu_wall: float = 0.5
+    wall_normal_restitution: float = 1.0
+    v_cut: float = 1e-3
+    v_min_wall: float = 1e-6
+
+    def __post_init__(self):
+        _coerce_floats(self)
+        _check_range("collisions.mu", self.mu, 0.0, 1.0)
+        _check_range("collisions.mu_wall", self.mu_wall, 0.0, 1.0)
+        _check_range("collisions.wall_normal_restitution", self.wall_normal_restitution, 0.0, 1.0)
+        _check_range("collisions.v_cut", self.v_cut, 0.0, 1e6)
+        _check_range("collisions.v_min_wall", self.v_min_wall, 0.0, 1e-2)
+
+    @property
+    def elastic(self) -> bool:
+        return self.mu == 1.0 and self.mu_wall == 1.0 and self.wall_normal_restitution == 1.0
+
+
+@dataclass(frozen=True)
+class Box:
+    """Closed rectangle [0, width] x [0, height]; disks placed at ``area_fraction``.
+
+    ``height = 0`` (the default) makes the box just tall enough to hold the disks at
+    ``area_fraction``; a taller box holds them at that fraction in its lower part.
+    Initial velocities are Gaussian with standard deviation ``initial_speed`` per component.
+    """
+
+    width: float = 40.0
+    height: float = 0.0
+    area_fraction: float = 0.7
+    gravity: float = 1.0
+    initial_speed: float = 1.0
+
+    def __post_init__(self):
+        _coerce_floats(self)
+        _check_range("box.width", self.width, 0.0, 1e7, lo_open=True)
+        _check_range("box.height", self.height, 0.0, 1e7)
+        _check_range("box.area_fraction", self.area_fraction, 0.0, 0.9, lo_open=True)
+        _check_range("box.gravity", self.gravity, 0.0, 1e3)
+        _check_range("box.initial_speed", self.initial_speed, 0.0, 1e6)
+
+
+@dataclass(frozen=True)
+class Hopper:
+    """The 2D hopper of MODEL.md (every number *assumed*).
+
+    A vertical channel of ``width`` W above a symmetric funnel whose walls make
+    ``funnel_angle`` degrees with the horizontal and end at a centred opening of width
+    ``opening`` D on the line y = 0.  A disk whose centre crosses the opening downward is
+    reflected with probability ``p_reflect``, else re-inserted at rest ``insert_height``
+    above the free surface.  The channel is filled to ``fill_height`` above the funnel top
+    at the start.  No outflow for ``clog_time`` time units is reported as a clog.
+    """
+
+    width: float = 25.0
+    opening: float = 8.0
+    funnel_angle: float = 45.0
+    p_reflect: float = 0.5
+    gravity: float = 1.0
+    insert_height: float = 2.0
+    keep_exit_velocity: bool = False
+    initial_packing: float = 0.6
+    clog_time: float = 20.0
+
+    def __post_init__(self):
+        _coerce_floats(self)
+        _check_range("hopper.width", self.width, 0.0, 1e6, lo_open=True)
+        _check_range("hopper.opening", self.opening, 0.0, self.width, lo_open=True, hi_open=True)
+        _check_range("hopper.funnel_angle", self.funnel_angle, 0.0, 90.0, lo_open=True, hi_open=True)
+        _check_range("hopper.p_reflect", self.p_reflect, 0.0, 1.0)
+        _check_range("hopper.gravity", self.gravity, 0.0, 1e3, lo_open=True)
+        _check_range("hopper.insert_height", self.insert_height, 0.0, 1e3, lo_open=True)
+        if not isinstance(self.keep_exit_velocity, bool):
+            raise ConfigError("hopper.keep_exit_velocity", self.keep_exit_velocity, "true or false")
+        _check_range("hopper.initial_packing", self.initial_packing, 0.0, 0.8, lo_open=True)
+        _check_range("hopper.clog_time", self.clog_time, 0.0, 1e9, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Run:
+    """Run protocol: total time, the discarded transient, the snapshot interval, the seed.
+
+    Snapshots are written at t_k = k * dt_snap for t_k >= discard_time (MODEL.md).  Every
+    snapshot time, recorded or not, is a synchronisation and restart point.
+    """
+
+    total_time: float = 1000.0
+    discard_time: float = 500.0
+    dt_snap: float = 0.05
+    seed: int = 1
+    batch_events: int = 200_000
+    zeno_events: int = 100_000
+
+    def __post_init__(self):
+        _coerce_floats(self)
+        _check_range("run.total_time", self.total_time, 0.0, 1e9, lo_open=True)
+        _check_range("run.discard_time", self.discard_time, 0.0, self.total_time, hi_open=True)
+        _check_range("run.dt_snap", self.dt_snap, 0.0, self.total_time, lo_open=True)
+        _check_int("run.seed", self.seed, 0, 2**63 - 1)
+        _check_int("run.batch_events", self.batch_events, 1, 2**40)
+        _check_int("run.zeno_events", self.zeno_events, 10, 2**40)
+
+    @property
+    def n_sync(self) -> int:
+        """Number of synchronisation intervals: t runs over k * dt_snap, k = 0..n_sync."""
+        return int(math.floor(self.total_time / self.dt_snap + 1e-9))
+
+    def sync_time(self, k: int) -> float:
+        return k * self.dt_snap
+
+    @property
+    def first_recorded(self) -> int:
+        return int(math.ceil(self.discard_time / self.dt_snap - 1e-9))
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Everything that defines a run: the scene, its particles, collision rules and protocol."""
+
+    scene: str = "hopper"
+    particles: Particles = field(default_factory=Particles)
+    collisions: Collisions = field(default_factory=Collisions)
+    box: Box = field(default_factory=Box)
+    hopper: Hopper = field(default_factory=Hopper)
+    run: Run = field(default_factory=Run)
+
+    def __post_init__(self):
+        if self.scene not in SCENES:
+            raise ConfigError("scene", self.scene, f"one of {', '.join(SCENES)}")
+        if self.scene == "hopper":
+            if self.hopper.width < 2 * self.particles.d_large:
+                raise ConfigError("hopper.width", self.hopper.width,
+                                  f"at least twice the largest diameter ({2 * self.particles.d_large:g})")
+        if self.scene == "box" and self.box.width < 2 * self.particles.d_large:
+            raise ConfigError("box.width", self.box.width,
+                              f"at least twice the largest diameter ({2 * self.particles.d_large:g})")
+
+    @property
+    def gravity(self) -> float:
+        return self.box.gravity if self.scene == "box" else self.hopper.gravity
+
+    # -- dictionaries and TOML ------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_toml(self) -> str:
+        """The configuration as TOML text (all sections, so a file is self-contained)."""
+        out = [f'scene = "{self.scene}"']
+        for section in ("particles", "collisions", "box", "hopper", "run"):
+            out.append(f"\n[{section}]")
+            for f in fields(getattr(self, section)):
+                out.append(f"{f.name} = {_toml_value(getattr(getattr(self, section), f.name))}")
+        return "\n".join(out) + "\n"
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "SimulationConfig":
+        sections = {f.name: f for f in fields(cls)}
+        kwargs: dict[str, Any] = {}
+        for key, value in data.items():
+            if key not in sections:
+                raise ConfigError(key, value, f"a known key: {', '.join(sections)}")
+            if key == "scene":
+                kwargs[key] = value
+                continue
+            if not isinstance(value, dict):
+                raise ConfigError(key, value, "a table of parameters")
+            section_cls = _SECTION_TYPES[key]
+            known = {f.name for f in fields(section_cls)}
+            for sub in value:
+                if sub not in known:
+                    raise ConfigError(f"{key}.{sub}", value[sub], f"a known key of [{key}]: {', '.join(sorted(known))}")
+            kwargs[key] = section_cls(**value)
+        return cls(**kwargs)
+
+    @classmethod
+    def from_toml(cls, text: str) -> "SimulationConfig":
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError("config", "<toml>", f"valid TOML ({exc})") from None
+        return cls.from_dict(data)
+
+    def with_overrides(self, assignments: list[str]) -> "SimulationConfig":
+        """Apply ``key=value`` strings (``collisions.mu=0.9``; a bare key if unique)."""
+        data = self.to_dict()
+        for item in assignments:
+            if "=" not in item:
+                raise ConfigError("--set", item, "key=value")
+            key, raw = (s.strip() for s in item.split("=", 1))
+            section, name = _resolve_key(key)
+            value = _parse_value(raw)
+            if section is None:
+                data[name] = value
+            else:
+                data[section][name] = value
+        return SimulationConfig.from_dict(data)
+
+
+_SECTION_TYPES = {"particles": Particles, "collisions": Collisions, "box": Box, "hopper": Hopper, "run": Run}
+
+
+def _resolve_key(key: str) -> tuple[str | None, str]:
+    if key == "scene":
+        return None, "scene"
+    if "." in key:
+        section, name = key.split(".", 1)
+        if section not in _SECTION_TYPES or name not in {f.name for f in fields(_SECTION_TYPES[section])}:
+            raise ConfigError(key, None, "a known parameter such as collisions.mu or run.seed")
+        return section, name
+    owners = [s for s, c in _SECTION_TYPES.items() if key in {f.name for f in fields(c)}]
+    if len(owners) != 1:
+        allowed = "a known parameter" if not owners else f"one of {', '.join(o + '.' + key for o in owners)}"
+        raise ConfigError(key, None, allowed)
+    return owners[0], key
+
+
+def _parse_value(raw: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw  # a bare word: a string
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("inf" if v > 0 else "-inf" if v < 0 else "nan")
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    raise TypeError(f"cannot write {v!r} as TOML")
