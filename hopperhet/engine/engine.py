@@ -1,0 +1,754 @@
+"""The event engine: state in Taichi fields and the kernels that advance it.
+
+State (all f64 unless noted; N disks, C cells):
+    pos [N, 2], vel [N, 2], t_loc [N]   position and velocity at each disk's local time
+    radius [N], mass [N], present [N] i32 (0 while waiting to be re-inserted)
+    ncoll [N] i64   velocity-change counter (invalidates partners' predictions)
+    ev_time [N], ev_kind [N] i32, ev_partner [N] i32, ev_pcount [N] i64   next event of each disk
+    tree [2P] i32   tournament tree over ev_time (P = next power of two >= N); tree[1] is next
+    cell_count [C] i32, cell_list [C, cap] i32, disk_cell [N] i32, disk_slot [N] i32
+
+Disks are advanced lazily: only the disks an event touches are moved to the event time.
+The event loop (:meth:`EventEngine.run`) is one serialized kernel that processes events
+until a stop time or a batch size; Python runs only between batches.  At each
+synchronisation (:meth:`EventEngine.synchronise` then :meth:`EventEngine.prepare`) all disks
+are advanced to a common time in parallel, the cell lists are rebuilt in disk order, every
+disk's next event is predicted in parallel and the calendar rebuilt: the state after
+``prepare`` is a pure function of the arrays :meth:`EventEngine.get_state` returns, which
+makes every synchronisation an exact restart point.
+
+Scene features are compile-time (``ti.static``): no gravity arithmetic without gravity, no
+inelastic branch when every restitution is 1, no corner or outlet code where there is none.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+import taichi as ti
+
+from hopperhet import rng
+from hopperhet.engine import events as ev
+from hopperhet.engine.collision import pair_velocities, wall_velocity
+from hopperhet.engine.prediction import (cell_exit_time, corner_contact_time, line_crossing_time,
+                                         pair_contact_time, wall_contact_time)
+from hopperhet.engine.roots import INF
+from hopperhet.geometry import SceneGeometry
+
+vec2 = ti.types.vector(2, ti.f64)
+
+
+class EngineError(RuntimeError):
+    """The event loop stopped on a fault; ``code`` is an events.ERR_* and ``dump`` the disks."""
+
+    def __init__(self, code: int, message: str, dump: dict):
+        self.code, self.dump = code, dump
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class Features:
+    """Compile-time structure of a scene."""
+
+    gravity: bool
+    inelastic: bool
+    n_walls: int
+    n_corners: int
+    outlet: bool
+
+
+@dataclass(frozen=True)
+class EngineSpec:
+    """Everything the engine needs: geometry, disks, collision rules, outlet rules.
+
+    radius, mass: [N] arrays.  gravity: magnitude along -y.  ``inelastic=None`` derives the
+    flag from the restitutions (any below 1); forcing True compiles the general kernel.
+    """
+
+    geometry: SceneGeometry
+    radius: np.ndarray
+    mass: np.ndarray
+    gravity: float = 1.0
+    mu: float = 0.8
+    mu_wall: float = 0.5
+    wall_normal_restitution: float = 1.0
+    v_cut: float = 1e-3
+    v_min_wall: float = 1e-6
+    p_reflect: float = 0.5
+    insert_height: float = 2.0
+    keep_exit_velocity: bool = False
+    seed: int = 1
+    cell_capacity: int = 16
+    insert_tries: int = 64
+    zeno_events: int = 100_000
+    inelastic: Optional[bool] = None
+    general: bool = False  # compile every feature in (for the specialisation benchmark)
+
+    @property
+    def features(self) -> Features:
+        g = self.geometry
+        inel = self.inelastic
+        if inel is None:
+            inel = not (self.mu == 1.0 and self.mu_wall == 1.0 and self.wall_normal_restitution == 1.0)
+        if self.general:
+            return Features(True, True, len(g.walls), len(g.corners), g.outlet is not None)
+        return Features(self.gravity != 0.0, bool(inel), len(g.walls), len(g.corners), g.outlet is not None)
+
+
+def _next_pow2(n: int) -> int:
+    p = 1
+    while p < n:
+        p *= 2
+    return p
+
+
+class EventEngine:
+    """Owns the Taichi state of one scene and its compiled kernels (see module docstring)."""
+
+    def __init__(self, spec: EngineSpec):
+        self.spec = spec
+        self.features = spec.features
+        n = int(len(spec.radius))
+        self.n = n
+        g = spec.geometry
+        d_max = 2.0 * float(np.max(spec.radius))
+        width, height = g.hi[0] - g.lo[0], g.hi[1] - g.lo[1]
+        # cells no smaller than the largest diameter (with a hair of margin for round-off)
+        self.ncx = max(1, int(math.floor(width / (d_max * (1.0 + 1e-9)))))
+        self.ncy = max(1, int(math.floor(height / (d_max * (1.0 + 1e-9)))))
+        self.cell_w = width / self.ncx
+        self.cell_h = height / self.ncy
+        self.n_cells = self.ncx * self.ncy
+        self.cap = int(spec.cell_capacity)
+        self.P = _next_pow2(max(n, 2))
+        self._allocate()
+        self._load_constants()
+        self._build_kernels()
+
+    # ------------------------------------------------------------------ fields
+    def _allocate(self):
+        n, f64, i32, i64 = self.n, ti.f64, ti.i32, ti.i64
+        self.pos = ti.Vector.field(2, f64, n)
+        self.vel = ti.Vector.field(2, f64, n)
+        self.t_loc = ti.field(f64, n)
+        self.radius = ti.field(f64, n)
+        self.mass = ti.field(f64, n)
+        self.present = ti.field(i32, n)
+        self.ncoll = ti.field(i64, n)
+        self.coll_since = ti.field(i64, n)
+        self.reins_total = ti.field(i64, n)
+        self.reins_since = ti.field(i32, n)
+        self.ev_time = ti.field(f64, n)
+        self.ev_kind = ti.field(i32, n)
+        self.ev_partner = ti.field(i32, n)
+        self.ev_pcount = ti.field(i64, n)
+        self.tree = ti.field(i32, 2 * self.P)
+        self.cell_count = ti.field(i32, self.n_cells)
+        self.cell_list = ti.field(i32, (self.n_cells, self.cap))
+        self.disk_cell = ti.field(i32, n)
+        self.disk_slot = ti.field(i32, n)
+        nw, nc = max(1, self.features.n_walls), max(1, self.features.n_corners)
+        self.wall_p = ti.Vector.field(2, f64, nw)
+        self.wall_n = ti.Vector.field(2, f64, nw)
+        self.wall_u = ti.Vector.field(2, f64, nw)
+        self.wall_b = ti.field(i32, nw)
+        self.corner_p = ti.Vector.field(2, f64, nc)
+        # runtime scalars (kernel-visible numbers are fields, never frozen Python values)
+        self.par = ti.field(f64, 16)
+        self.seed = ti.field(ti.u64, ())
+        self.clock = ti.field(f64, ())
+        self.status = ti.field(i32, 4)  # code, disk i, partner, kind
+        self.zero_run = ti.field(i64, ())
+        self.counts = ti.field(i64, ev.N_COUNTS)
+        self.dissipated = ti.field(f64, ())
+        self.max_overlap = ti.field(f64, ())
+        self.scan = ti.field(f64, 4)  # synchronisation scan: overlap, nan flag, surface
+        self.rng_counter = ti.field(i64, rng.N_STREAMS)
+        self.queue = ti.field(i32, n)
+        self.q_head = ti.field(i64, ())
+        self.q_len = ti.field(i32, ())
+
+    # indices into self.par
+    G, MU, MU_WALL, E_WALL, V_CUT, P_REFLECT, INSERT_H, LO_X, LO_Y, CELL_W, CELL_H, SURFACE, HALF_OPEN, OUT_Y, HORIZON, V_MIN = range(16)
+
+    def _load_constants(self):
+        s, g = self.spec, self.spec.geometry
+        par = np.zeros(16)
+        par[self.G] = s.gravity
+        par[self.MU] = s.mu
+        par[self.MU_WALL] = s.mu_wall
+        par[self.E_WALL] = s.wall_normal_restitution
+        par[self.V_CUT] = s.v_cut
+        par[self.P_REFLECT] = s.p_reflect
+        par[self.INSERT_H] = s.insert_height
+        par[self.LO_X], par[self.LO_Y] = g.lo
+        par[self.CELL_W], par[self.CELL_H] = self.cell_w, self.cell_h
+        par[self.SURFACE] = g.hi[1]
+        if g.outlet is not None:
+            par[self.HALF_OPEN] = 0.5 * (g.outlet.x1 - g.outlet.x0)
+            par[self.OUT_Y] = g.outlet.y
+        par[self.HORIZON] = 1e3
+        par[self.V_MIN] = s.v_min_wall
+        self.par.from_numpy(par)
+        self.seed[None] = int(s.seed)
+        self.radius.from_numpy(np.asarray(s.radius, dtype=np.float64))
+        self.mass.from_numpy(np.asarray(s.mass, dtype=np.float64))
+        nw = max(1, len(g.walls))
+        wp, wn, wu, wb = np.zeros((nw, 2)), np.zeros((nw, 2)), np.zeros((nw, 2)), np.zeros(nw, np.int32)
+        for k, w in enumerate(g.walls):
+            wp[k], wn[k], wu[k], wb[k] = w.point, w.normal, w.direction, int(w.bounded)
+        self.wall_p.from_numpy(wp)
+        self.wall_n.from_numpy(wn)
+        self.wall_u.from_numpy(wu)
+        self.wall_b.from_numpy(wb)
+        cp = np.zeros((max(1, len(g.corners)), 2))
+        for k, c in enumerate(g.corners):
+            cp[k] = c
+        self.corner_p.from_numpy(cp)
+
+    # ------------------------------------------------------------------ kernels
+    def _build_kernels(self):  # noqa: C901 - one closure per kernel family, by design
+        F = self.features
+        GRAV, INEL, NW, NC, OUTLET = F.gravity, F.inelastic, F.n_walls, F.n_corners, F.outlet
+        N, P, NCX, NCY, CAP = self.n, self.P, self.ncx, self.ncy, self.cap
+        ZENO = int(self.spec.zeno_events)
+        TRIES = int(self.spec.insert_tries)
+        KEEP = bool(self.spec.keep_exit_velocity)
+        pos, vel, t_loc, radius, mass, present = self.pos, self.vel, self.t_loc, self.radius, self.mass, self.present
+        ncoll, coll_since, reins_total, reins_since = self.ncoll, self.coll_since, self.reins_total, self.reins_since
+        ev_time, ev_kind, ev_partner, ev_pcount, tree = self.ev_time, self.ev_kind, self.ev_partner, self.ev_pcount, self.tree
+        cell_count, cell_list, disk_cell, disk_slot = self.cell_count, self.cell_list, self.disk_cell, self.disk_slot
+        wall_p, wall_n, wall_u, wall_b, corner_p = self.wall_p, self.wall_n, self.wall_u, self.wall_b, self.corner_p
+        par, seed, clock, status, zero_run = self.par, self.seed, self.clock, self.status, self.zero_run
+        counts, dissipated, max_overlap, scan, rng_counter = self.counts, self.dissipated, self.max_overlap, self.scan, self.rng_counter
+        queue, q_head, q_len = self.queue, self.q_head, self.q_len
+        iG, iMU, iMUW, iEW, iVC, iP, iIH = self.G, self.MU, self.MU_WALL, self.E_WALL, self.V_CUT, self.P_REFLECT, self.INSERT_H
+        iLX, iLY, iCW, iCH, iSURF, iHO, iOY, iHOR, iVMIN = (self.LO_X, self.LO_Y, self.CELL_W, self.CELL_H, self.SURFACE,
+                                                           self.HALF_OPEN, self.OUT_Y, self.HORIZON, self.V_MIN)
+
+        @ti.func
+        def grav():
+            G = 0.0
+            if ti.static(GRAV):
+                G = par[iG]
+            return G
+
+        @ti.func
+        def position_at(i, t):
+            dt = t - t_loc[i]
+            p = pos[i] + vel[i] * dt
+            if ti.static(GRAV):
+                p[1] -= 0.5 * par[iG] * dt * dt
+            return p
+
+        @ti.func
+        def velocity_at(i, t):
+            v = vel[i]
+            if ti.static(GRAV):
+                v[1] -= par[iG] * (t - t_loc[i])
+            return v
+
+        @ti.func
+        def advance(i, t):
+            p = position_at(i, t)
+            v = velocity_at(i, t)
+            pos[i] = p
+            vel[i] = v
+            t_loc[i] = t
+
+        @ti.func
+        def kinetic(i):
+            return 0.5 * mass[i] * vel[i].dot(vel[i])
+
+        @ti.func
+        def cell_of(p):
+            cx = ti.cast(ti.floor((p[0] - par[iLX]) / par[iCW]), ti.i32)
+            cy = ti.cast(ti.floor((p[1] - par[iLY]) / par[iCH]), ti.i32)
+            cx = ti.min(ti.max(cx, 0), NCX - 1)
+            cy = ti.min(ti.max(cy, 0), NCY - 1)
+            return cy * NCX + cx
+
+        @ti.func
+        def fail(code, i, j, kind):
+            if status[0] == 0:
+                status[0] = code
+                status[1] = i
+                status[2] = j
+                status[3] = kind
+
+        @ti.func
+        def cell_insert(i, c):
+            k = cell_count[c]
+            if k >= CAP:
+                fail(ev.ERR_CELL_OVERFLOW, i, c, 0)
+            else:
+                cell_list[c, k] = i
+                disk_slot[i] = k
+                disk_cell[i] = c
+                cell_count[c] = k + 1
+
+        @ti.func
+        def cell_remove(i):
+            c = disk_cell[i]
+            s = disk_slot[i]
+            last = cell_count[c] - 1
+            m = cell_list[c, last]
+            cell_list[c, s] = m
+            disk_slot[m] = s
+            cell_count[c] = last
+            disk_cell[i] = -1
+
+        @ti.func
+        def earlier(a, b):
+            out = a
+            if a < 0:
+                out = b
+            elif b >= 0:
+                ta = ev_time[a]
+                tb = ev_time[b]
+                if tb < ta or (tb == ta and b < a):
+                    out = b
+            return out
+
+        @ti.func
+        def tree_update(i):
+            k = (P + i) >> 1
+            while k >= 1:
+                tree[k] = earlier(tree[2 * k], tree[2 * k + 1])
+                k >>= 1
+
+        @ti.func
+        def predict(i, t):
+            """Earliest event of disk i from time t (the one big helper: one call site per kernel)."""
+            best = INF
+            kind = ev.NONE
+            partner = -1
+            pcount = ti.i64(0)
+            if present[i] != 0:
+                G = grav()
+                r = position_at(i, t)
+                v = velocity_at(i, t)
+                R = radius[i]
+                c = disk_cell[i]
+                cx = c % NCX
+                cy = c // NCX
+                lo = vec2(-INF, -INF)
+                hi = vec2(INF, INF)
+                if cx > 0:
+                    lo[0] = par[iLX] + cx * par[iCW]
+                if cx < NCX - 1:
+                    hi[0] = par[iLX] + (cx + 1) * par[iCW]
+                if cy > 0:
+                    lo[1] = par[iLY] + cy * par[iCH]
+                if cy < NCY - 1:
+                    hi[1] = par[iLY] + (cy + 1) * par[iCH]
+                ce = cell_exit_time(r, v, lo, hi, G)
+                if ce[0] < best:
+                    best = ce[0]
+                    kind = ev.CELL
+                    partner = ti.cast(ce[1], ti.i32)
+                for w in ti.static(range(NW)):
+                    tw = wall_contact_time(r, v, R, wall_p[w], wall_n[w], wall_u[w], wall_b[w], G)
+                    if tw < best:
+                        best = tw
+                        kind = ev.WALL
+                        partner = w
+                for k in ti.static(range(NC)):
+                    tmax = ti.min(best, par[iHOR])
+                    tc = corner_contact_time(r, v, R, corner_p[k], G, tmax)
+                    if tc < best:
+                        best = tc
+                        kind = ev.CORNER
+                        partner = k
+                if ti.static(OUTLET):
+                    to = line_crossing_time(r[1], v[1], par[iOY], G)
+                    if to < best:
+                        best = to
+                        kind = ev.OUTLET
+                        partner = 0
+                for dy in range(-1, 2):
+                    ny = cy + dy
+                    if 0 <= ny < NCY:
+                        for dx in range(-1, 2):
+                            nx = cx + dx
+                            if 0 <= nx < NCX:
+                                cc = ny * NCX + nx
+                                for s in range(cell_count[cc]):
+                                    j = cell_list[cc, s]
+                                    if j != i:
+                                        tp = pair_contact_time(r - position_at(j, t), v - velocity_at(j, t), R + radius[j])
+                                        if tp < best:
+                                            best = tp
+                                            kind = ev.PAIR
+                                            partner = j
+                                            pcount = ncoll[j]
+            ev_time[i] = t + best
+            ev_kind[i] = kind
+            ev_partner[i] = partner
+            ev_pcount[i] = pcount
+
+        @ti.func
+        def try_insert(i, t):
+            """Place absent disk i at a random free spot above the surface (True on success)."""
+            ok = 0
+            R = radius[i]
+            x_lo = par[iLX] + R
+            x_span = NCX * par[iCW] - 2.0 * R
+            y = par[iSURF] + par[iIH]
+            for _ in range(TRIES):
+                if ok == 0:
+                    u = rng.ti_uniform(seed[None], ti.u64(rng.STREAM_INSERT), ti.cast(rng_counter[rng.STREAM_INSERT], ti.u64))
+                    rng_counter[rng.STREAM_INSERT] += 1
+                    p = vec2(x_lo + u * x_span, y)
+                    c = cell_of(p)
+                    cx = c % NCX
+                    cy = c // NCX
+                    clear = 1
+                    for dy in range(-1, 2):
+                        for dx in range(-1, 2):
+                            nx = cx + dx
+                            ny = cy + dy
+                            if 0 <= nx < NCX and 0 <= ny < NCY:
+                                cc = ny * NCX + nx
+                                for s in range(cell_count[cc]):
+                                    j = cell_list[cc, s]
+                                    if (p - position_at(j, t)).norm() < R + radius[j]:
+                                        clear = 0
+                    if clear != 0:
+                        ok = 1
+                        pos[i] = p
+                        if ti.static(not KEEP):
+                            vel[i] = vec2(0.0, 0.0)
+                        t_loc[i] = t
+                        present[i] = 1
+                        cell_insert(i, c)
+                        reins_total[i] += 1
+                        reins_since[i] += 1
+                        counts[ev.INSERT] += 1
+            return ok
+
+        @ti.kernel
+        def run_events(t_stop: ti.f64, max_events: ti.i64) -> ti.i64:
+            n = ti.i64(0)
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                while n < max_events and status[0] == 0:
+                    i = tree[1]
+                    t = ev_time[i]
+                    if t != t:
+                        fail(ev.ERR_NAN, i, ev_partner[i], ev_kind[i])
+                        break
+                    if not (t < t_stop):
+                        break
+                    if t < clock[None]:
+                        fail(ev.ERR_NEGATIVE_TIME, i, ev_partner[i], ev_kind[i])
+                        break
+                    if t == clock[None]:
+                        zero_run[None] += 1
+                        if zero_run[None] > ZENO:
+                            fail(ev.ERR_ZENO, i, ev_partner[i], ev_kind[i])
+                            break
+                    else:
+                        zero_run[None] = 0
+                    clock[None] = t
+                    kind = ev_kind[i]
+                    p = ev_partner[i]
+                    j = -1
+                    if kind == ev.PAIR:
+                        if ncoll[p] != ev_pcount[i]:
+                            counts[ev.STALE] += 1
+                        else:
+                            advance(i, t)
+                            advance(p, t)
+                            d = pos[i] - pos[p]
+                            dist = d.norm()
+                            sigma = radius[i] + radius[p]
+                            max_overlap[None] = ti.max(max_overlap[None], sigma - dist)
+                            nrm = d / dist
+                            e0 = 0.0
+                            if ti.static(INEL):
+                                e0 = kinetic(i) + kinetic(p)
+                            vv = pair_velocities(vel[i], vel[p], mass[i], mass[p], nrm, par[iMU], par[iVC], INEL)
+                            vel[i] = vec2(vv[0], vv[1])
+                            vel[p] = vec2(vv[2], vv[3])
+                            if ti.static(INEL):
+                                dissipated[None] += e0 - kinetic(i) - kinetic(p)
+                            ncoll[i] += 1
+                            ncoll[p] += 1
+                            coll_since[i] += 1
+                            coll_since[p] += 1
+                            counts[ev.PAIR] += 1
+                            j = p
+                    elif kind == ev.WALL:
+                        advance(i, t)
+                        nrm = vec2(0.0, 0.0)
+                        for w in ti.static(range(NW)):
+                            if p == w:
+                                nrm = wall_n[w]
+                                max_overlap[None] = ti.max(max_overlap[None], radius[i] - nrm.dot(pos[i] - wall_p[w]))
+                        e0 = kinetic(i)
+                        vel[i] = wall_velocity(vel[i], nrm, par[iMUW], par[iEW], par[iVC], par[iVMIN], INEL)
+                        if ti.static(INEL):
+                            dissipated[None] += e0 - kinetic(i)
+                        ncoll[i] += 1
+                        coll_since[i] += 1
+                        counts[ev.WALL] += 1
+                    elif kind == ev.CELL:
+                        c = disk_cell[i]
+                        cx = c % NCX
+                        cy = c // NCX
+                        if p == 0:
+                            cx -= 1
+                        elif p == 1:
+                            cx += 1
+                        elif p == 2:
+                            cy -= 1
+                        else:
+                            cy += 1
+                        cell_remove(i)
+                        cell_insert(i, cy * NCX + cx)
+                        counts[ev.CELL] += 1
+                    else:
+                        if ti.static(NC > 0):
+                            if kind == ev.CORNER:
+                                advance(i, t)
+                                d = vec2(0.0, 0.0)
+                                for k in ti.static(range(NC)):
+                                    if p == k:
+                                        d = pos[i] - corner_p[k]
+                                dist = d.norm()
+                                max_overlap[None] = ti.max(max_overlap[None], radius[i] - dist)
+                                e0 = kinetic(i)
+                                vel[i] = wall_velocity(vel[i], d / dist, par[iMUW], par[iEW], par[iVC], par[iVMIN], INEL)
+                                if ti.static(INEL):
+                                    dissipated[None] += e0 - kinetic(i)
+                                ncoll[i] += 1
+                                coll_since[i] += 1
+                                counts[ev.CORNER] += 1
+                        if ti.static(OUTLET):
+                            if kind == ev.OUTLET:
+                                advance(i, t)
+                                counts[ev.OUTLET] += 1
+                                ncoll[i] += 1
+                                if ti.abs(pos[i][0]) > par[iHO] + 1e-9:
+                                    fail(ev.ERR_ESCAPED, i, -1, kind)
+                                u = rng.ti_uniform(seed[None], ti.u64(rng.STREAM_REFLECT),
+                                                   ti.cast(rng_counter[rng.STREAM_REFLECT], ti.u64))
+                                rng_counter[rng.STREAM_REFLECT] += 1
+                                if u < par[iP]:
+                                    vel[i][1] = ti.abs(vel[i][1])
+                                    counts[ev.REFLECT] += 1
+                                else:
+                                    counts[ev.EXIT] += 1
+                                    cell_remove(i)
+                                    present[i] = 0
+                                    if try_insert(i, t) == 0:
+                                        queue[(q_head[None] + q_len[None]) % N] = i
+                                        q_len[None] += 1
+                    n += 1
+                    for k in range(2):
+                        d = i if k == 0 else j
+                        if d >= 0:
+                            predict(d, t)
+                            tree_update(d)
+            return n
+
+        @ti.kernel
+        def advance_all(t: ti.f64):
+            for i in range(N):
+                if present[i] != 0:
+                    advance(i, t)
+
+        @ti.kernel
+        def prepare_cells(t: ti.f64):
+            """Serial: cells rebuilt in disk order, then the re-insertion queue retried."""
+            ti.loop_config(serialize=True)
+            for c in range(NCX * NCY):
+                cell_count[c] = 0
+            ti.loop_config(serialize=True)
+            for i in range(N):
+                if present[i] != 0:
+                    cell_insert(i, cell_of(pos[i]))
+                else:
+                    disk_cell[i] = -1
+            if ti.static(OUTLET):
+                ti.loop_config(serialize=True)
+                for _ in range(1):
+                    m = q_len[None]
+                    for _k in range(m):
+                        i = queue[q_head[None] % N]
+                        q_head[None] += 1
+                        q_len[None] -= 1
+                        if try_insert(i, t) == 0:
+                            queue[(q_head[None] + q_len[None]) % N] = i
+                            q_len[None] += 1
+
+        @ti.kernel
+        def predict_all(t: ti.f64):
+            for i in range(N):
+                predict(i, t)
+
+        @ti.kernel
+        def rebuild_tree():
+            for k in range(P):
+                tree[P + k] = k if k < N else -1
+            ti.loop_config(serialize=True)
+            for m in range(P - 1):
+                k = P - 1 - m
+                tree[k] = earlier(tree[2 * k], tree[2 * k + 1])
+
+        @ti.kernel
+        def scan_state():
+            """Parallel min/max scans (thread-count independent): overlap, NaN, surface."""
+            scan[0] = -INF
+            scan[1] = 0.0
+            scan[2] = -INF
+            for i in range(N):
+                if present[i] != 0:
+                    p = pos[i]
+                    v = vel[i]
+                    if p[0] != p[0] or p[1] != p[1] or v[0] != v[0] or v[1] != v[1]:
+                        ti.atomic_max(scan[1], 1.0)
+                    ti.atomic_max(scan[2], p[1])
+                    c = cell_of(p)
+                    cx = c % NCX
+                    cy = c // NCX
+                    for dy in range(-1, 2):
+                        for dx in range(-1, 2):
+                            nx = cx + dx
+                            ny = cy + dy
+                            if 0 <= nx < NCX and 0 <= ny < NCY:
+                                cc = ny * NCX + nx
+                                for s in range(cell_count[cc]):
+                                    j = cell_list[cc, s]
+                                    if j > i:
+                                        ti.atomic_max(scan[0], radius[i] + radius[j] - (p - pos[j]).norm())
+                    for w in ti.static(range(NW)):
+                        dw = wall_n[w].dot(p - wall_p[w])
+                        if wall_b[w] == 0 or (p - wall_p[w]).dot(wall_u[w]) >= 0.0:
+                            ti.atomic_max(scan[0], radius[i] - dw)
+                    for k in ti.static(range(NC)):
+                        ti.atomic_max(scan[0], radius[i] - (p - corner_p[k]).norm())
+
+        self._run_events = run_events
+        self._advance_all = advance_all
+        self._prepare_cells = prepare_cells
+        self._predict_all = predict_all
+        self._rebuild_tree = rebuild_tree
+        self._scan_state = scan_state
+
+    # ------------------------------------------------------------------ driving
+    def load(self, pos: np.ndarray, vel: np.ndarray, t: float, present: Optional[np.ndarray] = None) -> None:
+        """Set a fresh state at time t (all counters zero) and prepare it."""
+        n = self.n
+        self.set_state({
+            "pos": pos, "vel": vel, "t": t,
+            "present": np.ones(n, np.int32) if present is None else present,
+            "ncoll": np.zeros(n, np.int64), "reins_total": np.zeros(n, np.int64),
+            "queue": np.zeros(n, np.int32), "q_head": 0, "q_len": 0,
+            "rng_counter": np.zeros(rng.N_STREAMS, np.int64), "counts": np.zeros(ev.N_COUNTS, np.int64),
+            "dissipated": 0.0, "max_overlap": -np.inf, "zero_run": 0,
+        })
+
+    def set_state(self, s: dict) -> None:
+        """Restore a state from :meth:`get_state` (or :meth:`load`) and prepare it."""
+        n = self.n
+        self.pos.from_numpy(np.ascontiguousarray(s["pos"], dtype=np.float64).reshape(n, 2))
+        self.vel.from_numpy(np.ascontiguousarray(s["vel"], dtype=np.float64).reshape(n, 2))
+        self.t_loc.fill(float(s["t"]))
+        self.clock[None] = float(s["t"])
+        self.present.from_numpy(np.asarray(s["present"], dtype=np.int32))
+        self.ncoll.from_numpy(np.asarray(s["ncoll"], dtype=np.int64))
+        self.reins_total.from_numpy(np.asarray(s["reins_total"], dtype=np.int64))
+        self.queue.from_numpy(np.asarray(s["queue"], dtype=np.int32))
+        self.q_head[None] = int(s["q_head"])
+        self.q_len[None] = int(s["q_len"])
+        self.rng_counter.from_numpy(np.asarray(s["rng_counter"], dtype=np.int64))
+        self.counts.from_numpy(np.asarray(s["counts"], dtype=np.int64))
+        self.dissipated[None] = float(s["dissipated"])
+        self.max_overlap[None] = float(s["max_overlap"])
+        self.zero_run[None] = int(s["zero_run"])
+        self.coll_since.fill(0)
+        self.reins_since.fill(0)
+        self.status.fill(0)
+        self.prepare(float(s["t"]))
+
+    def get_state(self) -> dict:
+        """The exact restart state at a synchronisation (call after :meth:`synchronise`)."""
+        return {
+            "pos": self.pos.to_numpy(), "vel": self.vel.to_numpy(), "t": float(self.clock[None]),
+            "present": self.present.to_numpy(), "ncoll": self.ncoll.to_numpy(),
+            "reins_total": self.reins_total.to_numpy(), "queue": self.queue.to_numpy(),
+            "q_head": int(self.q_head[None]), "q_len": int(self.q_len[None]),
+            "rng_counter": self.rng_counter.to_numpy(), "counts": self.counts.to_numpy(),
+            "dissipated": float(self.dissipated[None]), "max_overlap": float(self.max_overlap[None]),
+            "zero_run": int(self.zero_run[None]),
+        }
+
+    def prepare(self, t: float) -> None:
+        """Rebuild cells (and retry the queue), predict every disk, rebuild the calendar."""
+        self._scan_state()  # surface height for re-insertion comes from this scan
+        surface = float(self.scan[2])
+        if math.isfinite(surface):
+            self.par[self.SURFACE] = surface
+        self._prepare_cells(t)
+        self._check_status()
+        self._predict_all(t)
+        self._rebuild_tree()
+
+    def run(self, t_stop: float, max_events: int) -> int:
+        """Process events with time < t_stop, at most ``max_events``; returns the number run."""
+        n = int(self._run_events(float(t_stop), int(max_events)))
+        self._check_status()
+        return n
+
+    def next_event_time(self) -> float:
+        return float(self.ev_time[int(self.tree[1])])
+
+    def synchronise(self, t: float) -> dict:
+        """Advance every disk to t (all events before t must have run) and scan the state.
+
+        Returns {"overlap": deepest overlap now, "surface": highest centre}.
+        """
+        self._advance_all(float(t))
+        self.clock[None] = float(t)
+        self._scan_state()
+        if self.scan[1] != 0.0:
+            raise EngineError(ev.ERR_NAN, "NaN in positions or velocities at synchronisation", self.dump([]))
+        return {"overlap": float(self.scan[0]), "surface": float(self.scan[2])}
+
+    def take_since_counters(self) :
+        """Per-disk collisions and re-insertions since the last call (then reset)."""
+        c, r = self.coll_since.to_numpy(), self.reins_since.to_numpy()
+        self.coll_since.fill(0)
+        self.reins_since.fill(0)
+        return c, r
+
+    def _check_status(self) -> None:
+        st = self.status.to_numpy()
+        if st[0] == 0:
+            return
+        code, i, j, kind = (int(x) for x in st)
+        disks = [i] + ([j] if kind == ev.PAIR and j >= 0 else [])
+        msg = (f"engine stopped at t = {self.clock[None]!r}: {ev.STATUS_TEXT.get(code, 'unknown fault')} "
+               f"(disk {i}, event kind {ev.NAMES.get(kind, kind)}, partner {j})")
+        raise EngineError(code, msg, self.dump(disks))
+
+    def dump(self, disks: list[int]) -> dict:
+        """State of the named disks, for error reports."""
+        out = {}
+        for i in disks:
+            if 0 <= i < self.n:
+                out[int(i)] = {
+                    "pos": self.pos[i].to_numpy().tolist(), "vel": self.vel[i].to_numpy().tolist(),
+                    "t_local": float(self.t_loc[i]), "radius": float(self.radius[i]),
+                    "present": int(self.present[i]), "cell": int(self.disk_cell[i]),
+                    "next_event": (float(self.ev_time[i]), ev.NAMES.get(int(self.ev_kind[i]), "none"),
+                                   int(self.ev_partner[i])),
+                }
+        return out
+
+    def event_counts(self) -> dict[str, int]:
+        c = self.counts.to_numpy()
+        return {name: int(c[k]) for k, name in ev.NAMES.items()}

@@ -1,0 +1,101 @@
+"""Long-run invariants of the event loop (short forms here; long forms behind -m long)."""
+import numpy as np
+import pytest
+
+from hopperhet.config import SimulationConfig
+from hopperhet.engine import events as ev
+from hopperhet.simulation import Simulation
+
+
+def _box(*extra):
+    return SimulationConfig().with_overrides(['scene="box"', "run.total_time=1000", "run.discard_time=0", *extra])
+
+
+def _energy(sim):
+    e = sim.engine
+    v, p, m = e.vel.to_numpy(), e.pos.to_numpy(), sim.scene.mass
+    return float(np.sum(0.5 * m * np.einsum("ij,ij->i", v, v)) + np.sum(m * sim.config.gravity * p[:, 1]))
+
+
+
+
+def _advance(sim, n_events, dt=0.25):
+    total, t = 0, 0.0
+    while total < n_events:
+        t += dt
+        while True:
+            n = sim.engine.run(t, 10**7)
+            total += n
+            if n < 10**7:
+                break
+        sim.engine.synchronise(t)
+        _check_cells(sim)
+        sim.engine.prepare(t)
+    return total, t
+
+
+def _check_cells(sim):
+    """Population and cell membership: every present disk in exactly the cell it is filed in."""
+    e = sim.engine
+    present = e.present.to_numpy()
+    counts, lists = e.cell_count.to_numpy(), e.cell_list.to_numpy()
+    cell_of, slot = e.disk_cell.to_numpy(), e.disk_slot.to_numpy()
+    members = np.concatenate([lists[c, : counts[c]] for c in range(len(counts))])
+    assert sorted(members.tolist()) == np.flatnonzero(present).tolist()
+    for i in np.flatnonzero(present):
+        assert lists[cell_of[i], slot[i]] == i
+
+
+@pytest.mark.parametrize("n_events", [200_000, pytest.param(1_000_000, marks=pytest.mark.long)])
+def test_elastic_box_with_gravity_conserves_energy(taichi_runtime, n_events):
+    cfg = _box("particles.n=400", "collisions.mu=1", "collisions.mu_wall=1", "box.area_fraction=0.5",
+               "box.initial_speed=2.0")
+    sim = Simulation(cfg)
+    sim.start()
+    assert not sim.engine.features.inelastic and sim.engine.features.gravity
+    e0 = _energy(sim)
+    done, _ = _advance(sim, n_events)
+    assert done >= n_events
+    assert abs(_energy(sim) - e0) / abs(e0) < 1e-10
+    assert sim.engine.max_overlap[None] < 1e-9
+
+
+@pytest.mark.parametrize("n_events", [200_000, pytest.param(1_000_000, marks=pytest.mark.long)])
+def test_dense_inelastic_box_has_no_deep_overlap(taichi_runtime, n_events):
+    cfg = _box("particles.n=400", "box.area_fraction=0.75", "box.initial_speed=1.0")
+    sim = Simulation(cfg)
+    sim.start()
+    e0 = _energy(sim)
+    _advance(sim, n_events, dt=0.05)
+    counts = sim.engine.event_counts()
+    assert counts["pair"] > 0.5 * n_events
+    assert sim.engine.max_overlap[None] < 1e-9
+    assert sim.deepest < 1e-9 or sim.deepest == -np.inf
+    # energy balance: kinetic + potential now + dissipated = energy at start
+    assert abs(_energy(sim) + sim.engine.dissipated[None] - e0) / e0 < 1e-10
+
+
+def test_zero_time_loop_is_reported_not_hung(taichi_runtime):
+    """A disk resting exactly on the floor with the resting-contact guard off is a Zeno trap."""
+    from hopperhet.engine.engine import EngineError
+
+    cfg = _box("particles.n=2", "particles.fraction_small=1", "box.width=10", "box.height=10",
+               "collisions.v_min_wall=0", "run.zeno_events=1000")
+    sim = Simulation(cfg)
+    pos = np.array([[2.0, 0.5], [7.0, 3.0]])
+    sim.engine.load(pos, np.zeros((2, 2)), 0.0)
+    with pytest.raises(EngineError, match="zero-time") as info:
+        sim.engine.run(1.0, 10**6)
+    assert 0 in info.value.dump
+    assert info.value.code == ev.ERR_ZENO
+
+
+def test_resting_disk_with_guard_keeps_bouncing(taichi_runtime):
+    cfg = _box("particles.n=1", "particles.fraction_small=1", "box.width=10", "box.height=10")
+    sim = Simulation(cfg)
+    sim.engine.load(np.array([[5.0, 0.5]]), np.zeros((1, 2)), 0.0)
+    n = sim.engine.run(0.01, 10**8)
+    assert n > 0 and sim.engine.event_counts()["wall"] == n
+    sim.engine.synchronise(0.01)
+    y = sim.engine.pos.to_numpy()[0, 1]
+    assert 0.5 - 1e-12 <= y <= 0.5 + 1e-12  # bounce height v_min^2 / 2g = 5e-13
