@@ -1,0 +1,158 @@
+"""``hopperhet simulate``: run a scene and write its H5MD run file.
+
+Parses the options into a :class:`hopperhet.config.SimulationConfig`, runs
+:func:`hopperhet.simulation.run_simulation` (or resumes / extends a run file) with a rich
+progress bar on stderr, and prints a summary.  Heavy modules are imported inside the
+function so ``hopperhet --help`` is instant.
+
+Exit codes: 0 done; 1 the engine stopped on a fault (the message names the disks);
+2 a bad option or configuration value (the message names it and its allowed range);
+3 the hopper clogged (the run file holds everything up to the clog).
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def simulate(
+    output: Path = typer.Option(..., "-o", "--output", help="Run file to write (H5MD).", show_default=False),
+    scene: Optional[str] = typer.Option(None, "--scene", help="hopper (default) or box."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML configuration file.", exists=False),
+    set_: List[str] = typer.Option([], "--set", help="Override a parameter: key=value (e.g. collisions.mu=0.9).",
+                                   metavar="KEY=VALUE"),
+    vf: Optional[float] = typer.Option(None, "--vf", help="Target flow velocity: the hopper opening D is taken "
+                                                         "from the calibration table."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Random seed (same as --set run.seed=...)."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for the parallel kernels (>= 1)."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output file."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the killed run in OUTPUT from its last checkpoint."),
+    extend: Optional[float] = typer.Option(None, "--extend", help="Lengthen the finished run in OUTPUT to total time T.",
+                                           metavar="T"),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+) -> None:
+    """Simulate the granular hopper (or the closed box) with event-driven dynamics."""
+    from hopperhet.config import ConfigError, SimulationConfig
+
+    err = lambda msg: typer.echo(msg, err=True)  # noqa: E731
+    if threads is not None and threads < 1:
+        raise typer.BadParameter(f"{threads} is not allowed: expected an integer >= 1", param_hint="'--threads'")
+    if resume or extend is not None:
+        if resume and extend is not None:
+            raise typer.BadParameter("use either --resume or --extend", param_hint="'--resume' / '--extend'")
+        if config or set_ or scene or vf is not None or seed is not None or overwrite:
+            raise typer.BadParameter("a resumed or extended run keeps its stored configuration: drop "
+                                     "--config/--set/--scene/--vf/--seed/--overwrite", param_hint="'--resume'")
+        cfg = None
+    else:
+        try:
+            cfg = _build_config(config, scene, set_, vf, seed)
+        except ConfigError as exc:
+            err(f"Error: {exc}")
+            raise typer.Exit(2) from None
+        if output.exists() and not overwrite:
+            err(f"Error: {output} already exists; pass --overwrite to replace it (nothing was written)")
+            raise typer.Exit(2)
+
+    from hopperhet.engine.engine import EngineError
+    from hopperhet.simulation import ClogError, resume_simulation, run_simulation
+
+    with _ProgressBar(disabled=quiet) as bar:
+        try:
+            if cfg is None:
+                summary = resume_simulation(output, extend_to=extend, threads=threads, progress=bar.update,
+                                            command_line=sys.argv)
+            else:
+                summary = run_simulation(cfg, output, overwrite=overwrite, threads=threads, progress=bar.update,
+                                         command_line=sys.argv)
+        except ConfigError as exc:
+            bar.stop()
+            err(f"Error: {exc}")
+            raise typer.Exit(2) from None
+        except (FileExistsError, FileNotFoundError) as exc:
+            bar.stop()
+            err(f"Error: {exc}")
+            raise typer.Exit(2) from None
+        except EngineError as exc:
+            bar.stop()
+            err(f"Error: {exc}\nDisks involved: {exc.dump}\nThe run file holds every snapshot before the fault.")
+            raise typer.Exit(1) from None
+        except ClogError as exc:
+            bar.stop()
+            err(f"Clogged: {exc}. The run file holds every snapshot up to the clog.")
+            raise typer.Exit(3) from None
+    _print_summary(summary)
+
+
+def _build_config(config_path, scene, assignments, vf, seed):
+    from hopperhet.config import ConfigError, SimulationConfig
+
+    if config_path is not None:
+        try:
+            text = Path(config_path).read_text()
+        except OSError as exc:
+            raise ConfigError("--config", str(config_path), f"a readable TOML file ({exc.strerror})") from None
+        cfg = SimulationConfig.from_toml(text)
+    else:
+        cfg = SimulationConfig()
+    extra = list(assignments)
+    if scene is not None:
+        extra.insert(0, f'scene="{scene}"')
+    if seed is not None:
+        extra.append(f"run.seed={seed}")
+    if vf is not None:
+        from hopperhet.calibration import opening_for_vf
+
+        extra.append(f"hopper.opening={opening_for_vf(vf)!r}")
+    return cfg.with_overrides(extra) if extra else cfg
+
+
+class _ProgressBar:
+    """A rich progress bar fed by the library's progress callback (owned by the CLI)."""
+
+    def __init__(self, disabled: bool):
+        self.disabled = disabled or not sys.stderr.isatty()
+        self._progress = None
+        self._task = None
+
+    def __enter__(self):
+        if not self.disabled:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self._progress = Progress(TextColumn("t = {task.completed:.2f} / {task.total:g}"), BarColumn(),
+                                      TextColumn("{task.fields[rate]}"), TimeRemainingColumn(), transient=True)
+            self._progress.__enter__()
+        return self
+
+    def update(self, p) -> None:
+        if self._progress is None:
+            return
+        if self._task is None:
+            self._task = self._progress.add_task("simulate", total=p.total_time, rate="")
+        self._progress.update(self._task, completed=p.time, rate=f"{p.events_per_second / 1e6:.2f} M events/s")
+
+    def stop(self) -> None:
+        if self._progress is not None:
+            self._progress.__exit__(None, None, None)
+            self._progress = None
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def _print_summary(s) -> None:
+    d = s.to_dict()
+    ev = d["events"]
+    lines = [
+        f"wrote {d['output']}: t = {d['time']:g}, {d['frames']} snapshots",
+        f"events: {d['events_total']:,} popped ({', '.join(f'{k} {v:,}' for k, v in ev.items() if v)})",
+        f"collisions + wall hits: {d['collisions']:,}; {d['events_per_second'] / 1e6:.3f} M events/s over "
+        f"{d['wall_seconds']:.1f} s",
+        f"energy: kinetic {d['energy']['kinetic']:.6g}, potential {d['energy']['potential']:.6g}, "
+        f"dissipated {d['energy']['dissipated']:.6g}",
+        f"deepest overlap: {max(d['deepest_overlap'], 0.0):.3g}",
+    ]
+    typer.echo("\n".join(lines))

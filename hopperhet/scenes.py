@@ -1,0 +1,126 @@
+"""Scenes: from a :class:`~hopperhet.config.SimulationConfig` to geometry, disks and a start state.
+
+A :class:`Scene` holds what the engine and the output need: the engine specification, the
+species, diameters and masses, the initial positions and velocities, and (for the hopper)
+the default analysis region.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hopperhet import rng
+from hopperhet.config import ConfigError, SimulationConfig
+from hopperhet.engine.engine import EngineSpec
+from hopperhet.geometry import SceneGeometry, box_geometry, funnel_height, hopper_geometry
+from hopperhet.placement import place_disks, species_and_diameters
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Engine spec, per-disk constants [N] and the state at t = 0 (pos, vel [N, 2])."""
+
+    spec: EngineSpec
+    species: np.ndarray
+    diameter: np.ndarray
+    mass: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    analysis_region: tuple[float, float, float, float] | None = None
+
+    @property
+    def geometry(self) -> SceneGeometry:
+        return self.spec.geometry
+
+
+def build_scene(config: SimulationConfig, *, general: bool = False) -> Scene:
+    """Build the scene named by ``config.scene``; ``general`` compiles every feature in."""
+    p = config.particles
+    species, diameter = species_and_diameters(p.n, p.d_small, p.d_large, p.fraction_small, config.run.seed)
+    mass = (diameter / p.d_small) ** p.mass_exponent
+    if config.scene == "box":
+        geometry, pos, vel = _box(config, diameter)
+        region = None
+    else:
+        geometry, pos, vel, region = _hopper(config, diameter)
+    c = config.collisions
+    h = config.hopper
+    spec = EngineSpec(
+        geometry=geometry, radius=0.5 * diameter, mass=mass, gravity=config.gravity,
+        mu=c.mu, mu_wall=c.mu_wall, wall_normal_restitution=c.wall_normal_restitution, v_cut=c.v_cut,
+        v_min_wall=c.v_min_wall, p_reflect=h.p_reflect, insert_height=h.insert_height,
+        keep_exit_velocity=h.keep_exit_velocity, seed=config.run.seed, zeno_events=config.run.zeno_events,
+        general=general,
+    )
+    return Scene(spec, species, diameter, mass, pos, vel, region)
+
+
+def _initial_velocities(n: int, speed: float, seed: int) -> np.ndarray:
+    return speed * rng.normal(seed, rng.STREAM_VELOCITY, np.arange(2 * n)).reshape(n, 2)
+
+
+def _box(config: SimulationConfig, diameter: np.ndarray):
+    b = config.box
+    area = float(np.sum(np.pi * diameter**2 / 4.0))
+    height = b.height
+    if height == 0.0:
+        height = area / (b.area_fraction * b.width)
+        for _ in range(60):  # lattice rows lose a little room at the edges: grow until they fit
+            try:
+                pos = place_disks(box_geometry(b.width, height), diameter, b.area_fraction, config.run.seed)
+                break
+            except ValueError:
+                height *= 1.02
+        else:
+            raise ConfigError("box.area_fraction", b.area_fraction, "an area fraction the lattice can pack")
+    else:
+        try:
+            pos = place_disks(box_geometry(b.width, height), diameter, b.area_fraction, config.run.seed,
+                              y_max=height)
+        except ValueError as exc:
+            raise ConfigError("box.area_fraction", b.area_fraction,
+                              f"a packing that fits the {b.width:g} x {height:g} box ({exc})") from None
+    geometry = box_geometry(b.width, height)
+    return geometry, pos, _initial_velocities(len(diameter), b.initial_speed, config.run.seed)
+
+
+def _hopper(config: SimulationConfig, diameter: np.ndarray):
+    h = config.hopper
+    d_max = float(np.max(diameter))
+    if h.opening <= 0 or h.opening >= h.width:
+        raise ConfigError("hopper.opening", h.opening, f"a width in (0, {h.width:g}) (below the channel width)")
+    hf = funnel_height(h.width, h.opening, h.funnel_angle)
+    provisional = hopper_geometry(h.width, h.opening, h.funnel_angle, top=1e9)
+    try:
+        pos = place_disks(provisional, diameter, h.initial_packing, config.run.seed, y0=0.0)
+    except ValueError as exc:
+        raise ConfigError("hopper.initial_packing", h.initial_packing, f"a packing the hopper can hold ({exc})") from None
+    fill_top = float(np.max(pos[:, 1]))
+    top = fill_top + h.insert_height + 4.0 * d_max
+    geometry = hopper_geometry(h.width, h.opening, h.funnel_angle, top=top)
+    vel = np.zeros_like(pos)
+    # default analysis region (MODEL.md): ~2 d from the walls, above the funnel, below the surface
+    x_margin = 2.0 * d_max
+    y0 = hf + 2.0 * d_max
+    y1 = max(y0 + 2.0 * d_max, fill_top - 4.0 * d_max)
+    region = (-0.5 * h.width + x_margin, 0.5 * h.width - x_margin, y0, y1)
+    return geometry, pos, vel, region
+
+
+def total_energy(scene: Scene, pos: np.ndarray, vel: np.ndarray, present: np.ndarray, gravity: float):
+    """(kinetic, potential) energy of the present disks (m_s d_s g units)."""
+    m = scene.mass * (present != 0)
+    kinetic = float(np.sum(0.5 * m * np.einsum("ij,ij->i", vel, vel)))
+    potential = float(np.sum(m * gravity * np.where(present != 0, pos[:, 1], 0.0)))
+    return kinetic, potential
+
+
+def funnel_top(config: SimulationConfig) -> float:
+    h = config.hopper
+    return funnel_height(h.width, h.opening, h.funnel_angle)
+
+
+def hopper_capacity_ok(config: SimulationConfig) -> bool:
+    return math.isfinite(funnel_top(config))
