@@ -1,0 +1,222 @@
+"""Benchmark of the analysis at paper scale, and of the MSD against freud.
+
+    /tmp/venv/bin/python benchmarks/bench_analysis.py [--frames 10000] [--disks 1000] [--threads N]
+
+1. A synthetic paper-scale record (default 10^4 snapshots of 1000 disks,
+   :func:`hopperhet.analysis.synthetic.channel_flow`) is written as an H5MD file.
+2. A fresh child process loads it and runs the whole analysis with the default settings
+   (r 0.05..1.5 step 0.05, l 1..L step 0.5, stride 10) and writes the results file; it
+   reports the wall time of each part, the peak resident memory (``ru_maxrss``) and the
+   peak traced Python/NumPy allocation (``tracemalloc``; Taichi's own memory is not traced).
+   Targets: <= 60 s and <= 4 GB.
+3. MSD against ``freud.msd.MSD`` (window mode) on the same data: the record's flow-subtracted
+   displacements with re-insertion jumps removed, every disk followed over the whole record,
+   every frame a time origin.  freud gives all lags by FFT; hopperhet evaluates its
+   quasi-logarithmic lag grid.  Both times and the largest difference at the common lags
+   are reported (freud works in float32).  Skipped with a message when freud is missing.
+
+Results go to ``benchmarks/results/analysis.json`` with the machine and versions.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def child(run_path: str, out_path: str, threads: int | None) -> dict:
+    """Timed analysis of one file in this (fresh) process."""
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    from hopperhet.analysis import AnalysisSettings, load_trajectory, run_analysis, save_results
+    from hopperhet.analysis._taichi import ensure_taichi
+    from hopperhet.analysis.trajectory import file_sha256
+
+    ensure_taichi(threads)
+    t_import = time.perf_counter()
+    traj = load_trajectory(run_path)
+    t_load = time.perf_counter()
+    sha = file_sha256(run_path)
+    stages: dict[str, float] = {}
+    last = {"stage": None, "t": time.perf_counter()}
+
+    def progress(stage, fraction):
+        if stage != last["stage"]:
+            now = time.perf_counter()
+            if last["stage"] is not None:
+                stages[last["stage"]] = stages.get(last["stage"], 0.0) + now - last["t"]
+            last.update(stage=stage, t=now)
+
+    t_a = time.perf_counter()
+    result = run_analysis(traj, AnalysisSettings(), progress=progress, threads=threads, input_sha256=sha)
+    t_b = time.perf_counter()
+    save_results(result, out_path)
+    t_end = time.perf_counter()
+    _, traced_peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return {
+        "wall_s": {"import_and_taichi_init": t_import - t0, "load": t_load - t_import, "sha256": t_a - t_load,
+                   "analysis": t_b - t_a, "save": t_end - t_b, "total": t_end - t0,
+                   "analysis_stages": stages},
+        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+        "peak_traced_gb": traced_peak / 1e9,
+        "summary": {k: (None if isinstance(v, float) and v != v else v) for k, v in result.summary.items()},
+        "n_frames": traj.n_frames, "n_disks": traj.n_disks, "region": list(result.region),
+    }
+
+
+def msd_comparison(run_path: str, threads: int | None) -> dict:
+    """hopperhet's MSD kernel against freud on the same flow-subtracted displacements."""
+    import numpy as np
+
+    from hopperhet.analysis import AnalysisSettings, load_trajectory
+    from hopperhet.analysis._taichi import ensure_taichi
+    from hopperhet.analysis.msd import group_msd, lag_frames
+    from hopperhet.analysis.origins import Origins
+    from hopperhet.analysis.pipeline import prepare
+
+    try:
+        import freud
+    except ImportError:
+        return {"skipped": "freud is not importable (pip install freud-analysis)"}
+    ensure_taichi(threads)
+    traj = load_trajectory(run_path)
+    prep = prepare(traj, AnalysisSettings())
+    steps = prep.steps.copy()  # [N, F, 2]
+    steps[traj.reinserted_mask().T] = 0.0  # the jump is never motion
+    n_disks, n_frames, _ = steps.shape
+    cumulative = np.cumsum(steps, axis=1)
+    # every frame an origin, every disk followed to the end of the record
+    t0 = np.arange(n_frames - 1, dtype=np.int32)
+    n_items = t0.size * n_disks
+    origins = Origins(t0_frames=t0, offsets=(np.arange(t0.size + 1) * n_disks).astype(np.int32),
+                      frame=np.repeat(t0, n_disks), origin=np.repeat(np.arange(t0.size, dtype=np.int32), n_disks),
+                      disk=np.tile(np.arange(n_disks, dtype=np.int32), t0.size),
+                      end=np.full(n_items, n_frames - 1, np.int32),
+                      position=np.broadcast_to(np.zeros(2), (n_items, 2)))
+    lags = lag_frames(n_frames - 1, 20)
+    groups = np.ones(n_items, np.int32)
+    group_msd(cumulative, Origins(t0[:2], origins.offsets[:3], origins.frame[:2 * n_disks],
+                                  origins.origin[:2 * n_disks], origins.disk[:2 * n_disks],
+                                  origins.end[:2 * n_disks], origins.position[:2 * n_disks]),
+              groups[:2 * n_disks], lags[:2], n_groups=1)  # compile outside the timing
+    t = time.perf_counter()
+    ours, count = group_msd(cumulative, origins, groups, lags, n_groups=1)
+    t_ours = time.perf_counter() - t
+    positions = np.zeros((n_frames, n_disks, 3))
+    positions[:, :, :2] = cumulative.transpose(1, 0, 2)
+    t = time.perf_counter()
+    theirs = freud.msd.MSD(mode="window").compute(positions).msd
+    t_freud = time.perf_counter() - t
+    diff = np.abs(ours[0] - theirs[lags])
+    exact = _window_msd_f64(cumulative.transpose(1, 0, 2))[lags]
+    return {"hopperhet_s": t_ours, "freud_s": t_freud, "freud_version": freud.__version__,
+            "n_lags_hopperhet": int(lags.size), "n_lags_freud": int(theirs.size),
+            "max_abs_diff": float(diff.max()), "max_rel_diff": float((diff / np.abs(theirs[lags])).max()),
+            "max_rel_diff_vs_float64_fft": float((np.abs(ours[0] - exact) / np.abs(exact)).max()),
+            "note": "freud: all lags by FFT in float32; hopperhet: quasi-log lag grid in float64, "
+                    "every frame an origin, all disks followed over the whole record"}
+
+
+def _window_msd_f64(x):
+    """freud's window-mode algorithm (S1 - 2 S2, autocorrelation by FFT) in float64, x [F, N, 2]."""
+    import numpy as np
+
+    n = x.shape[0]
+    d = np.square(x).sum(axis=2)
+    d = np.append(d, np.zeros(x.shape[1:2])[None], axis=0)
+    q = 2 * d.sum(axis=0)
+    s1 = np.zeros(x.shape[:2])
+    for m in range(n):
+        q -= d[m - 1] + d[n - m]
+        s1[m] = q / (n - m)
+    s2 = 0.0
+    for k in range(x.shape[2]):
+        f = np.fft.rfft(x[:, :, k], n=2 * n, axis=0)
+        s2 = s2 + np.fft.irfft(f * f.conjugate(), n=2 * n, axis=0)[:n] / (n - np.arange(n))[:, None]
+    return (s1 - 2 * s2).mean(axis=1)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=10_000)
+    ap.add_argument("--disks", type=int, default=1000)
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--output", default=os.path.join(HERE, "results", "analysis.json"))
+    ap.add_argument("--child", nargs=2, metavar=("RUN", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--msd-child", metavar="RUN", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        print(json.dumps(child(*args.child, args.threads)))
+        return 0
+    if args.msd_child:
+        print(json.dumps(msd_comparison(args.msd_child, args.threads)))
+        return 0
+
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+    import h5py
+    import numpy as np
+
+    import hopperhet
+    from hopperhet.analysis.synthetic import channel_flow, write_h5md
+
+    with tempfile.TemporaryDirectory(prefix="hopperhet-bench-") as tmp:
+        run_path, out_path = os.path.join(tmp, "run.h5"), os.path.join(tmp, "results.h5")
+        t = time.perf_counter()
+        write_h5md(channel_flow(n_disks=args.disks, n_frames=args.frames, seed=1), run_path)
+        t_gen = time.perf_counter() - t
+        cmd = [sys.executable, os.path.abspath(__file__)] + (["--threads", str(args.threads)] if args.threads else [])
+        analysis = json.loads(subprocess.run(cmd + ["--child", run_path, out_path], check=True,
+                                             capture_output=True, text=True).stdout.strip().splitlines()[-1])
+        msd = json.loads(subprocess.run(cmd + ["--msd-child", run_path], check=True,
+                                        capture_output=True, text=True).stdout.strip().splitlines()[-1])
+        size = os.path.getsize(run_path)
+    report = {
+        "benchmark": "hopperhet analysis, synthetic channel_flow record, default settings (stride 10)",
+        "record": {"frames": args.frames, "disks": args.disks, "file_bytes": size, "generation_s": t_gen},
+        "analysis": analysis,
+        "targets": {"wall_s": 60, "memory_gb": 4,
+                    "met": analysis["wall_s"]["total"] <= 60 and analysis["peak_rss_gb"] <= 4},
+        "msd_vs_freud": msd,
+        "machine": {"platform": platform.platform(), "processor": _cpu_model(),
+                    "cpu_count": os.cpu_count(), "threads": args.threads,
+                    "load_average": os.getloadavg()},
+        "versions": {"python": platform.python_version(), "hopperhet": hopperhet.__version__,
+                     "numpy": np.__version__, "h5py": h5py.__version__, "taichi": _taichi_version()},
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    os.makedirs(os.path.dirname(args.output), exist_ok=True)
+    with open(args.output, "w", encoding="utf-8") as fh:
+        json.dump(report, fh, indent=2)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _taichi_version() -> str:
+    import taichi
+
+    return ".".join(str(v) for v in taichi.__version__)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,112 @@
+"""``hopperhet analyze``: the heterogeneous-dynamics analysis of one run file.
+
+Parses the options into :class:`hopperhet.analysis.AnalysisSettings`, runs
+:func:`hopperhet.analysis.run_analysis` with a progress bar on stderr, writes RESULTS.h5 and
+RESULTS.summary.json, and prints the summary JSON on stdout.  Heavy modules (numpy, h5py,
+Taichi, the analysis) are imported inside the function, so ``hopperhet --help`` is instant.
+
+Exit codes: 0 done; 1 the input cannot be read or analysed; 2 a bad option (the message
+names the option and its allowed range), or an existing output without ``--overwrite``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+_OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region", "stride": "--stride"}
+
+
+def analyze(
+    run: Path = typer.Argument(..., help="The run file (H5MD) to analyse.", show_default=False),
+    output: Path = typer.Option(..., "-o", "--output", help="Results file to write (HDF5).", show_default=False),
+    r_grid: Optional[str] = typer.Option(None, "--r-grid", metavar="START:STOP:STEP",
+                                         help="Distances r for tau_R(r) (default 0.05:1.5:0.05)."),
+    l_grid: Optional[str] = typer.Option(None, "--l-grid", metavar="START:STOP:STEP",
+                                         help="Coarse-graining sides l, START >= 1 (default 1:L:0.5, L the "
+                                              "smaller side of the region)."),
+    region: Optional[str] = typer.Option(None, "--region", metavar="X0,X1,Y0,Y1",
+                                         help="Analysis region A (default: the file's, else from the flow)."),
+    stride: int = typer.Option(10, "--stride", help="Time origins every STRIDE frames (>= 1)."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for the kernels (>= 1)."),
+    group: Optional[str] = typer.Option(None, "--group", help="Particles group, if the file has several."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
+) -> None:
+    """Relaxation times, coarse graining, xi(r), r_c, xi* and the MSD of one run (MODEL.md)."""
+    import os
+    import tempfile
+
+    from hopperhet.analysis.results import summary_path
+
+    summary_file = Path(summary_path(output))
+    if not overwrite:
+        for p in (output, summary_file):
+            if p.exists():
+                raise typer.BadParameter(f"{p} exists; pass --overwrite to replace it", param_hint="'-o' / '--output'")
+    if threads is not None and threads < 1:
+        raise typer.BadParameter(f"{threads} is not allowed: expected an integer >= 1", param_hint="'--threads'")
+    settings = _settings(r_grid, l_grid, region, stride)
+
+    from hopperhet.analysis import AnalysisError, TrajectoryError, load_trajectory, run_analysis
+    from hopperhet.analysis.results import save_results, summary_json, write_summary
+    from hopperhet.analysis.trajectory import file_sha256
+
+    err = typer.echo
+    try:
+        traj = load_trajectory(run, group=group)
+    except TrajectoryError as exc:
+        err(f"Error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    try:
+        result = _run_with_progress(lambda cb: run_analysis(traj, settings, progress=cb, threads=threads,
+                                                            input_sha256=file_sha256(run)))
+    except AnalysisError as exc:
+        if exc.option in _OPTION_NAMES and (exc.option != "region" or region is not None):
+            raise typer.BadParameter(str(exc), param_hint=f"'{_OPTION_NAMES[exc.option]}'") from None
+        err(f"Error: {exc}", err=True)
+        raise typer.Exit(1) from None
+    # write next to the target, then move into place: an existing file is replaced only whole
+    out_dir = output.parent if str(output.parent) else Path(".")
+    with tempfile.TemporaryDirectory(dir=out_dir, prefix=".hopperhet-analyze-") as tmp:
+        tmp_h5, tmp_json = Path(tmp) / "results.h5", Path(tmp) / "summary.json"
+        save_results(result, tmp_h5)
+        write_summary(result, tmp_json)
+        os.replace(tmp_h5, output)
+        os.replace(tmp_json, summary_file)
+    typer.echo(summary_json(result))
+
+
+def _settings(r_grid, l_grid, region, stride):
+    from hopperhet.analysis import AnalysisSettings, SettingsError, parse_grid, parse_region
+
+    try:
+        kwargs = {"stride": stride}
+        if r_grid is not None:
+            kwargs["r_grid"] = parse_grid(r_grid, "r_grid")
+        if l_grid is not None:
+            kwargs["l_grid"] = parse_grid(l_grid, "l_grid")
+        if region is not None:
+            kwargs["region"] = parse_region(region, "region")
+        return AnalysisSettings(**kwargs)
+    except SettingsError as exc:
+        option = _OPTION_NAMES.get(exc.option, exc.option)
+        given = {"r_grid": r_grid, "l_grid": l_grid, "region": region, "stride": stride}.get(exc.option, exc.value)
+        raise typer.BadParameter(f"{given!r} is not allowed: expected {exc.allowed}",
+                                 param_hint=f"'{option}'") from None
+
+
+def _run_with_progress(work):
+    """Call ``work(callback)`` with a rich progress bar on stderr fed by the callback."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    console = Console(stderr=True)
+    with Progress(TextColumn("{task.description:<12}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+                  TimeElapsedColumn(), console=console, transient=False, disable=not console.is_terminal) as bar:
+        task = bar.add_task("analysis", total=1.0)
+
+        def callback(stage: str, fraction: float) -> None:
+            bar.update(task, completed=fraction, description=stage)
+
+        return work(callback)

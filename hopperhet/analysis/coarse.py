@@ -1,0 +1,326 @@
+"""Coarse-grained relaxation times, m2(r, l), xi(r), r_c and xi* (Hurley & Harrowell 1995).
+
+For an origin t0 and a disk i in A at t0 (a *centre*):
+
+    tau_R^i(r, l) = mean of tau_R^j(r) over the uncensored disks j in A at t0 with
+                    max(|x_j - x_i|, |y_j - y_i|) <= l / 2     (the l x l box on i; j = i included)
+
+The box is clipped to A automatically, since only disks in A at t0 are counted.  At l = 1
+the value is the disk's own tau_R^i(r) by definition (MODEL.md: "l = 1 reproduces the
+single-disk value"); it is NaN when i itself is censored.  With tau_bar(r; t0) the mean
+over uncensored disks in A at t0 and the sum over centres i uncensored at r:
+
+    m2(r, l) = sum_{t0, i} (tau_R^i(r, l) - tau_bar)^2 / sum_{t0, i} (tau_R^i(r, 1) - tau_bar)^2
+    xi(r)    = integral_{l_0}^{l_max} m2(r, l) dl   (trapezoid rule on the l grid, l_0 = 1)
+    r_c      = argmax_r xi, refined by the vertex of the parabola through the grid peak and
+               its two neighbours (kept on the grid when the peak is at a grid end);
+    xi*      = the parabola's value at its vertex (xi at the grid peak when not refined).
+
+Algorithm: one kernel launch per chunk of centres (chunks never straddle a block of t0).
+Each centre computes its Chebyshev distance to every disk in A at the same t0 once, bins
+it on the l grid (the smallest l with d <= l/2) and adds the disk's crossed tau values to
+that bin; cumulative sums over bins then give every l at once, with no search per l.
+Only disks within l_max/2 in y are visited (a window of a y-sorted list).  The work is
+O(n_A^2 nr) per origin.  Each centre writes only its own values; a second kernel, parallel
+over l, sums the squared deviations and fills the histograms over the centres in a fixed
+order, so results do not depend on the thread count.
+"""
+
+import functools
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from ._taichi import ensure_taichi
+from .origins import Origins
+
+
+@functools.cache
+def _kernels():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def coarse_grain_chunk(pos: nd(dtype=ti.f64, ndim=2), tau: nd(dtype=ti.f64, ndim=2),
+                           ncross: nd(dtype=ti.i32, ndim=1), origin: nd(dtype=ti.i32, ndim=1),
+                           offsets: nd(dtype=ti.i32, ndim=1), by_y: nd(dtype=ti.i32, ndim=1),
+                           y_sorted: nd(dtype=ti.f64, ndim=1), l_half: nd(dtype=ti.f64, ndim=1),
+                           inv_step: ti.f64, own_index: ti.i32,
+                           first: ti.i32, count: ti.i32, out: nd(dtype=ti.f64, ndim=3),
+                           cnt: nd(dtype=ti.i32, ndim=3), run: nd(dtype=ti.f64, ndim=3)):
+        nr = tau.shape[1]
+        nl = l_half.shape[0]
+        for c in range(count):
+            k = first + c
+            for b in range(nl):
+                for q in range(nr):
+                    out[c, b, q] = 0.0
+                for q in range(nr + 1):
+                    cnt[c, b, q] = 0
+            t = origin[k]
+            xk = pos[k, 0]
+            yk = pos[k, 1]
+            l0 = l_half[0]
+            lmax = l_half[nl - 1]
+            # the disks of origin t with |y - yk| <= lmax: a window of the y-sorted list
+            lo = offsets[t]
+            hi = offsets[t + 1]
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if y_sorted[mid] < yk - lmax:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            jj = lo
+            while jj < offsets[t + 1] and y_sorted[jj] <= yk + lmax:
+                j = by_y[jj]
+                jj += 1
+                d = ti.max(ti.abs(pos[j, 0] - xk), ti.abs(pos[j, 1] - yk))
+                if d <= lmax:
+                    # first bin b with d <= l_half[b]: a guess from the first grid spacing,
+                    # corrected by walking (exact for any increasing grid)
+                    b = ti.min(ti.max(ti.cast(ti.ceil((d - l0) * inv_step), ti.i32), 0), nl - 1)
+                    while b > 0 and d <= l_half[b - 1]:
+                        b -= 1
+                    while d > l_half[b]:
+                        b += 1
+                    nc = ncross[j]
+                    for q in range(nc):
+                        out[c, b, q] += tau[j, q]
+                    cnt[c, b, nc] += 1
+            # one pass over (l, r): running sums over bins give the box l_b (all bins <= b);
+            # disk j counts for r index q iff q < ncross_j, a suffix sum of cnt over ncross
+            for q in range(nr):
+                run[c, 0, q] = 0.0
+                run[c, 1, q] = 0.0
+            nck = ncross[k]
+            for b in range(nl):
+                acc = 0
+                for qq in range(nr):
+                    q = nr - 1 - qq
+                    acc += cnt[c, b, q + 1]
+                    run[c, 0, q] += out[c, b, q]
+                    run[c, 1, q] += acc
+                    n = run[c, 1, q]
+                    val = ti.cast(ti.math.nan, ti.f64)
+                    if b == own_index:
+                        if q < nck:
+                            val = tau[k, q]
+                    elif n > 0:
+                        val = run[c, 0, q] / n
+                    out[c, b, q] = val
+
+    @ti.kernel
+    def accumulate_deviations(values: nd(dtype=ti.f64, ndim=3), ncross: nd(dtype=ti.i32, ndim=1),
+                              origin: nd(dtype=ti.i32, ndim=1), tau_bar: nd(dtype=ti.f64, ndim=2),
+                              first: ti.i32, count: ti.i32, dev2: nd(dtype=ti.f64, ndim=2),
+                              hist: nd(dtype=ti.i64, ndim=3), hist_lo: ti.f64, hist_width: ti.f64):
+        nl = values.shape[1]
+        nb = hist.shape[2]
+        for b in range(nl):  # each l owns its row of dev2 and hist: no atomics
+            for c in range(count):
+                k = first + c
+                t = origin[k]
+                for q in range(ncross[k]):
+                    dev = values[c, b, q] - tau_bar[t, q]
+                    dev2[q, b] += dev * dev
+                    ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
+                    ib = ti.min(ti.max(ib, 0), nb - 1)
+                    hist[q, b, ib] += 1
+
+    return coarse_grain_chunk, accumulate_deviations
+
+
+def _l_half(l_values: np.ndarray) -> tuple[np.ndarray, int]:
+    l_values = np.asarray(l_values, dtype=np.float64)
+    if l_values.ndim != 1 or l_values.size == 0 or np.any(np.diff(l_values) <= 0) or l_values[0] < 1.0:
+        raise ValueError("l must be a non-empty, strictly increasing grid starting at >= 1")
+    own = np.nonzero(l_values == 1.0)[0]
+    return np.ascontiguousarray(l_values / 2.0), int(own[0]) if own.size else -1
+
+
+@dataclass(frozen=True)
+class CoarseSums:
+    """Per-block sums of the coarse-grained deviations.
+
+    * ``numerator``   [n_blocks, nr, nl]: sum over centres of (tau_R^i(r, l) - tau_bar)^2.
+    * ``denominator`` [n_blocks, nr]: the same at l = 1 (own values).
+    * ``hist``        [nr, nl, nbins] i64 counts of tau_R^i(r, l) - tau_bar on ``edges``.
+    * ``edges``       [nbins + 1] common bin edges.
+    """
+
+    numerator: np.ndarray
+    denominator: np.ndarray
+    hist: np.ndarray
+    edges: np.ndarray
+
+    def m2(self, blocks: np.ndarray | None = None) -> np.ndarray:
+        """m2 [nr, nl] from all blocks (or from the blocks selected by the boolean mask ``blocks``)."""
+        sel = slice(None) if blocks is None else blocks
+        num = self.numerator[sel].sum(axis=0)
+        den = self.denominator[sel].sum(axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = num / den[:, None]
+        out[den <= 0] = np.nan
+        return out
+
+    def density(self) -> np.ndarray:
+        """[nr, nl, nbins] histograms normalised as densities (integral 1; NaN where empty)."""
+        widths = np.diff(self.edges)
+        total = self.hist.sum(axis=-1, keepdims=True).astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = self.hist / (total * widths)
+        out[np.broadcast_to(total == 0, out.shape)] = np.nan
+        return out
+
+
+def deviation_range(tau: np.ndarray, tau_bar: np.ndarray, origins: Origins) -> tuple[float, float]:
+    """(min, max) of tau_R^i(r) - tau_bar(r; t0) over uncensored items: covers every l, since a
+    coarse-grained value is a mean of single-disk values of the same origin."""
+    dev = tau - tau_bar[origins.origin]
+    finite = np.isfinite(dev)
+    if not finite.any():
+        return -1.0, 1.0
+    lo, hi = float(dev[finite].min()), float(dev[finite].max())
+    if hi <= lo:
+        lo, hi = lo - 0.5, hi + 0.5
+    return lo, hi
+
+
+def _chunks(origins: Origins, block_of_origin: np.ndarray, chunk_items: int):
+    """(block, first_item, count) runs of whole origins, never crossing a block boundary."""
+    offsets = origins.offsets
+    n_t0 = origins.n_t0
+    k = 0
+    while k < n_t0:
+        b = block_of_origin[k]
+        start = k
+        k += 1
+        while k < n_t0 and block_of_origin[k] == b and offsets[k + 1] - offsets[start] <= chunk_items:
+            k += 1
+        first, last = int(offsets[start]), int(offsets[k])
+        if last > first:
+            yield int(b), first, last - first
+
+
+def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origins: Origins,
+                l_values: np.ndarray, block_of_origin: np.ndarray, n_blocks: int, *, nbins: int = 100,
+                chunk_items: int = 4096, progress: Callable[[float], None] | None = None) -> CoarseSums:
+    """Accumulate m2 numerators/denominators per block and the histograms (see module docstring).
+
+    ``tau`` [n_items, nr], ``ncross`` [n_items], ``tau_bar`` [n_t0, nr], ``l_values`` [nl],
+    ``block_of_origin`` [n_t0] int in [0, n_blocks).  ``progress(fraction)`` after each chunk.
+    """
+    l_half, own = _l_half(l_values)
+    nr, nl = tau.shape[1], l_half.size
+    lo, hi = deviation_range(tau, tau_bar, origins)
+    width = (hi - lo) / nbins
+    edges = lo + width * np.arange(nbins + 1)
+    edges[-1] = hi
+    num = np.zeros((n_blocks, nr, nl))
+    den = np.zeros((n_blocks, nr))
+    hist = np.zeros((nr, nl, nbins), np.int64)
+    chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
+    out = np.empty((chunk_cap, nl, nr))
+    cnt = np.empty((chunk_cap, nl, nr + 1), np.int32)
+    run = np.empty((chunk_cap, 2, nr))
+    args = _common_args(tau, ncross, origins, l_half)
+    values_kernel, deviations_kernel = _kernels()
+    ncross = np.ascontiguousarray(ncross, dtype=np.int32)
+    tau_bar = np.ascontiguousarray(tau_bar)
+    done = 0
+    for block, first, count in _chunks(origins, block_of_origin, chunk_cap):
+        values_kernel(*args, own, first, count, out, cnt, run)
+        dev2 = np.zeros((nr, nl))
+        deviations_kernel(out, ncross, origins.origin, tau_bar, first, count, dev2, hist, lo, width)
+        num[block] += dev2
+        if own < 0:
+            dev = tau[first:first + count] - tau_bar[origins.origin[first:first + count]]
+            den[block] += np.where(np.isfinite(dev), dev * dev, 0.0).sum(axis=0)
+        done += count
+        if progress is not None:
+            progress(done / max(origins.n_items, 1))
+    if own >= 0:
+        den = num[:, :, own].copy()
+    return CoarseSums(numerator=num, denominator=den, hist=hist, edges=edges)
+
+
+def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_values: np.ndarray,
+                  origin_index: int) -> np.ndarray:
+    """tau_R^i(r, l) [n_A, nr, nl] for the disks in A at one origin (for the maps), any l order."""
+    l_values = np.asarray(l_values, dtype=np.float64)
+    order = np.argsort(l_values)
+    uniq, inverse = np.unique(l_values[order], return_inverse=True)
+    l_half, own = _l_half(uniq)
+    first, last = int(origins.offsets[origin_index]), int(origins.offsets[origin_index + 1])
+    count = last - first
+    nr = tau.shape[1]
+    out = np.empty((max(count, 1), l_half.size, nr))
+    cnt = np.empty((max(count, 1), l_half.size, nr + 1), np.int32)
+    run = np.empty((max(count, 1), 2, nr))
+    if count:
+        _kernels()[0](*_common_args(tau, ncross, origins, l_half), own, first, count, out, cnt, run)
+    values = out[:count][:, inverse, :]  # sorted order
+    result = np.empty_like(values)
+    result[:, order, :] = values
+    return result.transpose(0, 2, 1).copy()
+
+
+def _common_args(tau, ncross, origins: Origins, l_half):
+    inv_step = 1.0 / (l_half[1] - l_half[0]) if l_half.size > 1 else 0.0
+    by_y = np.lexsort((origins.position[:, 1], origins.origin)).astype(np.int32)  # y order within each origin
+    y_sorted = np.ascontiguousarray(origins.position[by_y, 1])
+    return (origins.position, np.ascontiguousarray(tau), np.ascontiguousarray(ncross, dtype=np.int32),
+            origins.origin, origins.offsets, by_y, y_sorted, l_half, inv_step)
+
+
+# ------------------------------------------------------------------------ xi, r_c, xi*
+def xi_of_r(m2: np.ndarray, l_values: np.ndarray) -> np.ndarray:
+    """xi(r) [nr] = trapezoid integral of m2(r, l) over the l grid (NaN if any m2 is NaN)."""
+    l_values = np.asarray(l_values, dtype=np.float64)
+    if l_values.size < 2:
+        return np.zeros(m2.shape[0])
+    dl = np.diff(l_values)
+    return ((m2[:, 1:] + m2[:, :-1]) * 0.5 * dl).sum(axis=1)
+
+
+@dataclass(frozen=True)
+class Peak:
+    """The peak of xi(r): refined r_c and xi*, the grid argmax, and whether it was refined."""
+
+    r_c: float
+    xi_star: float
+    r_c_grid: float
+    index: int
+    refined: bool
+
+
+def xi_peak(r: np.ndarray, xi: np.ndarray) -> Peak:
+    """r_c = argmax xi with a parabola through the grid peak and its neighbours.
+
+    The vertex of the parabola through (r_{k-1}, xi_{k-1}), (r_k, xi_k), (r_{k+1}, xi_{k+1})
+    (any spacing) gives r_c, clipped to [r_{k-1}, r_{k+1}], and xi* is the parabola's value
+    there.  At a grid end, next to a NaN, or for a non-concave triple, r_c = r_k and
+    xi* = xi_k.  All NaN: NaN.
+    """
+    r = np.asarray(r, dtype=np.float64)
+    xi = np.asarray(xi, dtype=np.float64)
+    finite = np.isfinite(xi)
+    if not finite.any():
+        return Peak(np.nan, np.nan, np.nan, -1, False)
+    k = int(np.nanargmax(np.where(finite, xi, -np.inf)))
+    if 0 < k < len(r) - 1 and finite[k - 1] and finite[k + 1]:
+        x0, x1, x2 = r[k - 1], r[k], r[k + 1]
+        y0, y1, y2 = xi[k - 1], xi[k], xi[k + 1]
+        # Lagrange form -> a x^2 + b x + c
+        d0 = (x0 - x1) * (x0 - x2)
+        d1 = (x1 - x0) * (x1 - x2)
+        d2 = (x2 - x0) * (x2 - x1)
+        a = y0 / d0 + y1 / d1 + y2 / d2
+        b = -(y0 * (x1 + x2) / d0 + y1 * (x0 + x2) / d1 + y2 * (x0 + x1) / d2)
+        c = y0 * x1 * x2 / d0 + y1 * x0 * x2 / d1 + y2 * x0 * x1 / d2
+        if a < 0:
+            xv = float(np.clip(-b / (2 * a), x0, x2))
+            return Peak(xv, float(a * xv * xv + b * xv + c), float(x1), k, True)
+    return Peak(float(r[k]), float(xi[k]), float(r[k]), k, False)

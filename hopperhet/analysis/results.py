@@ -1,0 +1,218 @@
+"""The analysis result (:class:`AnalysisResult`) and its HDF5 / JSON files.
+
+HDF5 layout (fixed schema, read by the figures):
+
+    attrs: hopperhet_version, input_path, input_sha256, settings_json, summary_json
+    /grid/r [nr]  /grid/l [nl]  /grid/t0_frames [n_t0]  /region [4]
+    /flow/time [F]  /flow/v_f [F, 2]
+    /tau/mean [n_t0, nr]  /tau/censored_fraction [nr]  /tau/n_samples [nr]
+    /coarse/m2 [nr, nl]  /coarse/xi [nr]  /coarse/xi_err [nr]
+        attrs r_c, r_c_err, r_c_grid, xi_star, xi_star_err
+    /hist/edges [nbins + 1]  /hist/density [nr, nl, nbins]     P(tau_R(r, l) - tau_bar)
+    /maps (attr frame) positions [N_A, 2], diameter [N_A], tau [N_A, nr],
+          tau_cg [N_A, nr, n_map_l], l [n_map_l]
+    /tau_c/values [M] (attrs mean, mean_times_vf)
+    /msd/lag_time [nlag], /msd/<g> and /msd/count_<g> [nlag] for g in all, slow, fast,
+        hh_slow, hh_fast; attrs t_cross, exponent_short, exponent_long, window_short [2],
+        window_long [2]
+
+The summary is also written as JSON (non-finite numbers as null).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .msd import GROUPS
+
+SUMMARY_KEYS = ("r_c", "r_c_err", "xi_star", "xi_star_err", "tau_c_mean", "tau_c_mean_times_vf", "v_f_mean",
+                "t_cross", "exponent_short", "exponent_long", "censored_fraction_at_r_c", "n_t0",
+                "n_disks_in_A_mean", "input_sha256")
+
+
+@dataclass(frozen=True)
+class AnalysisResult:
+    """Everything the analysis reports; fields mirror the HDF5 schema (module docstring).
+
+    Lengths in d_s, times in sqrt(d_s/g).  ``msd`` and ``msd_count`` map each group name of
+    :data:`hopperhet.analysis.msd.GROUPS` to an [nlag] array.
+    """
+
+    r: np.ndarray
+    l: np.ndarray
+    t0_frames: np.ndarray
+    region: tuple[float, float, float, float]
+    flow_time: np.ndarray
+    v_f: np.ndarray
+    tau_mean: np.ndarray
+    censored_fraction: np.ndarray
+    n_samples: np.ndarray
+    m2: np.ndarray
+    xi: np.ndarray
+    xi_err: np.ndarray
+    r_c: float
+    r_c_err: float
+    r_c_grid: float
+    xi_star: float
+    xi_star_err: float
+    hist_edges: np.ndarray
+    hist_density: np.ndarray
+    map_frame: int
+    map_positions: np.ndarray
+    map_diameter: np.ndarray
+    map_tau: np.ndarray
+    map_tau_cg: np.ndarray
+    map_l: np.ndarray
+    tau_c_values: np.ndarray
+    tau_c_mean: float
+    tau_c_mean_times_vf: float
+    msd_lag_time: np.ndarray
+    msd: dict[str, np.ndarray]
+    msd_count: dict[str, np.ndarray]
+    t_cross: float
+    exponent_short: float
+    exponent_long: float
+    window_short: tuple[float, float]
+    window_long: tuple[float, float]
+    v_f_mean: float
+    censored_fraction_at_r_c: float
+    n_t0: int
+    n_disks_in_A_mean: float
+    settings: dict[str, Any] = field(default_factory=dict)
+    input_path: str = ""
+    input_sha256: str = ""
+    hopperhet_version: str = ""
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        """The headline numbers (keys :data:`SUMMARY_KEYS`); NaN/inf kept as floats."""
+        out = {k: getattr(self, k) for k in SUMMARY_KEYS}
+        out["n_t0"] = int(out["n_t0"])
+        return out
+
+
+def _jsonable(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (np.floating,)):
+        return _jsonable(float(value))
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def summary_json(result: AnalysisResult) -> str:
+    """The summary as JSON text (non-finite numbers as null), keys in :data:`SUMMARY_KEYS` order."""
+    return json.dumps({k: _jsonable(v) for k, v in result.summary.items()}, indent=2)
+
+
+def summary_path(path: str | os.PathLike) -> str:
+    """RESULTS.h5 -> RESULTS.summary.json (any suffix replaced; none: appended)."""
+    root, _ = os.path.splitext(os.fspath(path))
+    return root + ".summary.json"
+
+
+def save_results(result: AnalysisResult, path: str | os.PathLike) -> None:
+    """Write ``result`` to an HDF5 file at ``path`` (schema in the module docstring); overwrites."""
+    import h5py
+
+    with h5py.File(path, "w") as f:
+        f.attrs["hopperhet_version"] = result.hopperhet_version
+        f.attrs["input_path"] = result.input_path
+        f.attrs["input_sha256"] = result.input_sha256
+        f.attrs["settings_json"] = json.dumps(result.settings, sort_keys=True)
+        f.attrs["summary_json"] = summary_json(result)
+        f["grid/r"] = result.r
+        f["grid/l"] = result.l
+        f["grid/t0_frames"] = np.asarray(result.t0_frames, dtype=np.int64)
+        f["region"] = np.asarray(result.region, dtype=np.float64)
+        f["flow/time"] = result.flow_time
+        f["flow/v_f"] = result.v_f
+        f["tau/mean"] = result.tau_mean
+        f["tau/censored_fraction"] = result.censored_fraction
+        f["tau/n_samples"] = np.asarray(result.n_samples, dtype=np.int64)
+        c = f.create_group("coarse")
+        c["m2"] = result.m2
+        c["xi"] = result.xi
+        c["xi_err"] = result.xi_err
+        for k in ("r_c", "r_c_err", "r_c_grid", "xi_star", "xi_star_err"):
+            c.attrs[k] = float(getattr(result, k))
+        f["hist/edges"] = result.hist_edges
+        f["hist/density"] = result.hist_density
+        m = f.create_group("maps")
+        m.attrs["frame"] = int(result.map_frame)
+        m["positions"] = result.map_positions
+        m["diameter"] = result.map_diameter
+        m["tau"] = result.map_tau
+        m["tau_cg"] = result.map_tau_cg
+        m["l"] = result.map_l
+        t = f.create_group("tau_c")
+        t["values"] = result.tau_c_values
+        t.attrs["mean"] = float(result.tau_c_mean)
+        t.attrs["mean_times_vf"] = float(result.tau_c_mean_times_vf)
+        g = f.create_group("msd")
+        g["lag_time"] = result.msd_lag_time
+        for name in GROUPS:
+            g[name] = result.msd[name]
+            g[f"count_{name}"] = np.asarray(result.msd_count[name], dtype=np.int64)
+        g.attrs["t_cross"] = float(result.t_cross)
+        g.attrs["exponent_short"] = float(result.exponent_short)
+        g.attrs["exponent_long"] = float(result.exponent_long)
+        g.attrs["window_short"] = np.asarray(result.window_short, dtype=np.float64)
+        g.attrs["window_long"] = np.asarray(result.window_long, dtype=np.float64)
+
+
+def write_summary(result: AnalysisResult, path: str | os.PathLike) -> None:
+    """Write the summary JSON text to ``path``."""
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(summary_json(result) + "\n")
+
+
+def _str(v) -> str:
+    return v.decode() if isinstance(v, bytes) else str(v)
+
+
+def load_results(path: str | os.PathLike) -> AnalysisResult:
+    """Read an :class:`AnalysisResult` written by :func:`save_results`."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        a = lambda key: np.asarray(f[key][()])  # noqa: E731
+        summary = json.loads(_str(f.attrs["summary_json"]))
+        c, t, g, m = f["coarse"].attrs, f["tau_c"].attrs, f["msd"].attrs, f["maps"]
+        nan = float("nan")
+
+        def from_summary(key, default=nan):
+            v = summary.get(key)
+            return default if v is None else v
+
+        return AnalysisResult(
+            r=a("grid/r"), l=a("grid/l"), t0_frames=a("grid/t0_frames"),
+            region=tuple(float(x) for x in a("region")),
+            flow_time=a("flow/time"), v_f=a("flow/v_f"),
+            tau_mean=a("tau/mean"), censored_fraction=a("tau/censored_fraction"), n_samples=a("tau/n_samples"),
+            m2=a("coarse/m2"), xi=a("coarse/xi"), xi_err=a("coarse/xi_err"),
+            r_c=float(c["r_c"]), r_c_err=float(c["r_c_err"]), r_c_grid=float(c["r_c_grid"]),
+            xi_star=float(c["xi_star"]), xi_star_err=float(c["xi_star_err"]),
+            hist_edges=a("hist/edges"), hist_density=a("hist/density"),
+            map_frame=int(m.attrs["frame"]), map_positions=a("maps/positions"), map_diameter=a("maps/diameter"),
+            map_tau=a("maps/tau"), map_tau_cg=a("maps/tau_cg"), map_l=a("maps/l"),
+            tau_c_values=a("tau_c/values"), tau_c_mean=float(t["mean"]), tau_c_mean_times_vf=float(t["mean_times_vf"]),
+            msd_lag_time=a("msd/lag_time"),
+            msd={n: a(f"msd/{n}") for n in GROUPS}, msd_count={n: a(f"msd/count_{n}") for n in GROUPS},
+            t_cross=float(g["t_cross"]), exponent_short=float(g["exponent_short"]),
+            exponent_long=float(g["exponent_long"]),
+            window_short=tuple(float(x) for x in g["window_short"]),
+            window_long=tuple(float(x) for x in g["window_long"]),
+            v_f_mean=float(from_summary("v_f_mean")),
+            censored_fraction_at_r_c=float(from_summary("censored_fraction_at_r_c")),
+            n_t0=int(from_summary("n_t0", 0)), n_disks_in_A_mean=float(from_summary("n_disks_in_A_mean")),
+            settings=json.loads(_str(f.attrs["settings_json"])),
+            input_path=_str(f.attrs["input_path"]), input_sha256=_str(f.attrs["input_sha256"]),
+            hopperhet_version=_str(f.attrs["hopperhet_version"]),
+        )

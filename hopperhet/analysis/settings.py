@@ -1,0 +1,211 @@
+"""Analysis settings: one frozen dataclass, validated on construction, JSON round-trippable.
+
+Every number the analysis uses is a field here (MODEL.md "Analysis"); the defaults are the
+paper's or this project's documented readings.  Lengths in d_s, times in sqrt(d_s/g).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+Grid = tuple[float, float, float]
+
+
+class SettingsError(ValueError):
+    """An analysis option is outside its allowed range.
+
+    ``option`` names the setting (``r_grid``; the CLI maps it to ``--r-grid``), ``allowed``
+    the range.
+    """
+
+    def __init__(self, option: str, value: Any, allowed: str):
+        self.option, self.value, self.allowed = option, value, allowed
+        super().__init__(f"{option} = {value!r} is not allowed: expected {allowed}")
+
+
+def grid_values(grid: Grid) -> np.ndarray:
+    """Values start, start + step, ..., up to and including stop (to 1e-9 of a step).
+
+    Values are rounded to 12 decimals so 0.05 * 3 prints as 0.15.
+    """
+    start, stop, step = grid
+    n = int(math.floor((stop - start) / step + 1e-9)) + 1
+    return np.round(start + step * np.arange(n, dtype=np.float64), 12)
+
+
+def parse_grid(text: str, option: str) -> Grid:
+    """Parse ``"start:stop:step"`` into a float triple; SettingsError naming ``option``."""
+    parts = str(text).split(":")
+    if len(parts) != 3:
+        raise SettingsError(option, text, "start:stop:step, three numbers")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise SettingsError(option, text, "start:stop:step, three numbers") from None
+    return values  # type: ignore[return-value]
+
+
+def parse_region(text: str, option: str = "region") -> tuple[float, float, float, float]:
+    """Parse ``"x0,x1,y0,y1"``; SettingsError naming ``option``."""
+    parts = str(text).split(",")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise SettingsError(option, text, "x0,x1,y0,y1: four numbers with x0 < x1 and y0 < y1")
+    return values  # type: ignore[return-value]
+
+
+def _check_grid(option: str, grid, lo: float, lo_open: bool) -> Grid:
+    try:
+        start, stop, step = (float(v) for v in grid)
+    except (TypeError, ValueError):
+        raise SettingsError(option, grid, "(start, stop, step): three numbers") from None
+    bound = f"start {'>' if lo_open else '>='} {lo:g}, stop > start, step > 0, finite"
+    if not all(math.isfinite(v) for v in (start, stop, step)):
+        raise SettingsError(option, grid, bound)
+    if (start <= lo if lo_open else start < lo) or stop <= start or step <= 0:
+        raise SettingsError(option, grid, bound)
+    n = math.floor((stop - start) / step + 1e-9) + 1
+    if n > 10_000:
+        raise SettingsError(option, grid, f"{bound}, at most 10000 values (got {n})")
+    return (start, stop, step)
+
+
+def _check_pair(option: str, pair, lo: float, *, ordered: bool = True) -> tuple[float, float] | None:
+    if pair is None:
+        return None
+    try:
+        a, b = (float(v) for v in pair)
+    except (TypeError, ValueError):
+        raise SettingsError(option, pair, "two numbers (lo, hi)") from None
+    if not (math.isfinite(a) and math.isfinite(b)) or a < lo or (ordered and not a < b):
+        raise SettingsError(option, pair, f"two finite numbers {lo:g} <= lo < hi")
+    return (a, b)
+
+
+@dataclass(frozen=True)
+class AnalysisSettings:
+    """Parameters of the whole analysis chain (defaults: the paper and MODEL.md).
+
+    * ``r_grid`` (start, stop, step): distances r for tau_R(r), default 0.05..1.5 step 0.05.
+    * ``l_grid`` (start, stop, step) or None: coarse-graining box sides l; None means
+      1..L step 0.5, L = the smaller side of A, with L appended when the grid misses it.
+      start >= 1 (m2 is normalised at l = 1; xi integrates from the first l).
+    * ``region`` (x0, x1, y0, y1) or None: A; None = the file's region, else
+      :func:`hopperhet.analysis.region.region_from_flow`.
+    * ``stride``: time origins t0 every ``stride`` frames (frame 0, stride, ... < F - 1).
+    * ``velocity_source``: "auto" (recorded if present, else finite differences),
+      "recorded" or "finite_difference".
+    * ``n_blocks``: contiguous blocks of t0 for the jackknife error bars (>= 2).
+    * ``slow_band`` (lo, hi): "slow" disks have lo t_cross <= tau_R^c <= hi t_cross
+      (default 0.8..1.2, *assumed* reading of "tau_R^c ~ t_cross").
+    * ``fast_band`` (lo, hi): "fast" disks, default t_cross/3..t_cross/2 (MODEL.md).
+    * ``hh_slow_fraction``: Hurley-Harrowell split, the slowest fraction of P(tau_R^c) (0.4).
+    * ``hist_bins``: bins of the P(tau_R(r, l) - tau_bar) histograms.
+    * ``map_l``: the l values of /maps/tau_cg (paper Fig. 2: 1, 2, 5, 10).
+    * ``msd_points_per_decade``: lags of the MSD on a quasi-logarithmic integer frame grid.
+    * ``msd_max_lag``: longest MSD lag in frames; None = the longest followed segment.
+    * ``fit_short``, ``fit_long`` (t_lo, t_hi) or None: power-law fit windows in time units;
+      None = (first lag, 10 x first lag) and (0.1 t_cross, 0.5 t_cross).
+    * ``chunk_items``: coarse-graining work items per kernel launch (memory bound only).
+    """
+
+    r_grid: Grid = (0.05, 1.5, 0.05)
+    l_grid: Grid | None = None
+    region: tuple[float, float, float, float] | None = None
+    stride: int = 10
+    velocity_source: str = "auto"
+    n_blocks: int = 5
+    slow_band: tuple[float, float] = (0.8, 1.2)
+    fast_band: tuple[float, float] = (1.0 / 3.0, 0.5)
+    hh_slow_fraction: float = 0.4
+    hist_bins: int = 100
+    map_l: tuple[float, ...] = (1.0, 2.0, 5.0, 10.0)
+    msd_points_per_decade: int = 20
+    msd_max_lag: int | None = None
+    fit_short: tuple[float, float] | None = None
+    fit_long: tuple[float, float] | None = None
+    chunk_items: int = 4096
+
+    def __post_init__(self):
+        set_ = lambda n, v: object.__setattr__(self, n, v)  # noqa: E731
+        set_("r_grid", _check_grid("r_grid", self.r_grid, 0.0, True))
+        if self.l_grid is not None:
+            set_("l_grid", _check_grid("l_grid", self.l_grid, 1.0, False))
+        if self.region is not None:
+            from .region import validate_region
+
+            try:
+                set_("region", validate_region(self.region))
+            except ValueError as exc:
+                raise SettingsError("region", self.region, f"x0 < x1, y0 < y1, finite ({exc})") from None
+        _int("stride", self.stride, 1, 10**9)
+        if self.velocity_source not in ("auto", "recorded", "finite_difference"):
+            raise SettingsError("velocity_source", self.velocity_source, "auto, recorded or finite_difference")
+        _int("n_blocks", self.n_blocks, 2, 10**6)
+        set_("slow_band", _check_pair("slow_band", self.slow_band, 0.0))
+        set_("fast_band", _check_pair("fast_band", self.fast_band, 0.0))
+        f = self.hh_slow_fraction
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 < f < 1.0:
+            raise SettingsError("hh_slow_fraction", f, "a number in (0, 1)")
+        _int("hist_bins", self.hist_bins, 1, 10**6)
+        try:
+            map_l = tuple(float(v) for v in self.map_l)
+        except (TypeError, ValueError):
+            raise SettingsError("map_l", self.map_l, "a list of numbers >= 1") from None
+        if not map_l or any(not (math.isfinite(v) and v >= 1.0) for v in map_l):
+            raise SettingsError("map_l", self.map_l, "a non-empty list of finite numbers >= 1")
+        set_("map_l", map_l)
+        _int("msd_points_per_decade", self.msd_points_per_decade, 1, 10**4)
+        if self.msd_max_lag is not None:
+            _int("msd_max_lag", self.msd_max_lag, 1, 10**12)
+        set_("fit_short", _check_pair("fit_short", self.fit_short, 0.0))
+        set_("fit_long", _check_pair("fit_long", self.fit_long, 0.0))
+        _int("chunk_items", self.chunk_items, 1, 10**8)
+
+    # -- values ----------------------------------------------------------------------------
+    def r_values(self) -> np.ndarray:
+        """[nr] f64 r grid."""
+        return grid_values(self.r_grid)
+
+    def l_values(self, region) -> np.ndarray:
+        """[nl] f64 l grid for region A (see the class docstring for the default)."""
+        if self.l_grid is not None:
+            return grid_values(self.l_grid)
+        x0, x1, y0, y1 = region
+        big_l = min(x1 - x0, y1 - y0)
+        if big_l <= 1.0:
+            return np.array([1.0])
+        values = grid_values((1.0, big_l, 0.5))
+        if values[-1] < big_l - 1e-9:
+            values = np.append(values, big_l)
+        return values
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> "AnalysisSettings":
+        data = json.loads(text)
+        data.pop("resolved", None)  # what a run resolved (region, l values), written by the pipeline
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            if key not in known:
+                raise SettingsError(key, data[key], f"a known setting: {', '.join(sorted(known))}")
+        for key in ("r_grid", "l_grid", "region", "slow_band", "fast_band", "map_l", "fit_short", "fit_long"):
+            if data.get(key) is not None:
+                data[key] = tuple(data[key])
+        return cls(**data)
+
+
+def _int(option: str, value: Any, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
+        raise SettingsError(option, value, f"an integer in [{lo}, {hi}]")
+    return int(value)

@@ -1,0 +1,128 @@
+"""Synthetic records with known answers, for tests and benchmarks (no simulator needed).
+
+* :func:`planted_domains` -- a square lattice, no net flow, where the disks of each square
+  domain of side S random-walk with that domain's step size (planted heterogeneity with
+  length scale S).
+* :func:`channel_flow` -- a paper-scale stand-in for a hopper record: disks flowing down a
+  channel at v_f with heterogeneous random-walk fluctuations in domains that move with the
+  flow, re-inserted at the top when they leave the bottom.
+* :func:`write_h5md` -- write a Trajectory as a minimal hopperhet-style H5MD 1.1 file.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .trajectory import Trajectory
+
+
+def planted_domains(side: int = 16, domain: float = 4.0, n_frames: int = 400, dt: float = 0.1,
+                    step_slow: float = 0.02, step_fast: float = 0.08, jitter: float = 0.05,
+                    switch_every: int | None = 50, seed: int = 0) -> Trajectory:
+    """A side x side unit lattice (spacing 1, centres 0.5..side-0.5) with planted mobility.
+
+    The box is cut into square domains of side ``domain``.  Each domain is slow or fast
+    (half each, at random), and its disks take Gaussian random-walk steps with standard
+    deviation ``step_slow`` or ``step_fast`` per coordinate per frame.  Every
+    ``switch_every`` frames the domains' mobilities are drawn again (None: never), so the
+    heterogeneity washes out for displacements that take longer than that.  On top, every
+    disk rattles: an independent Gaussian offset of standard deviation ``jitter`` per frame
+    (not accumulated), the same for all disks, which hides mobility at small r.
+    Expected: xi(r) peaks at intermediate r, and xi* grows with ``domain``.
+    Region = the whole box (0, side, 0, side).  Velocities are not recorded; no net flow.
+    """
+    rng = np.random.default_rng(seed)
+    g = np.arange(side) + 0.5
+    xx, yy = np.meshgrid(g, g, indexing="xy")
+    start = np.stack([xx.ravel(), yy.ravel()], axis=1)
+    n_dom = int(np.ceil(side / domain))
+    dom = (np.floor(start[:, 0] / domain) * n_dom + np.floor(start[:, 1] / domain)).astype(int)
+    period = n_frames if switch_every is None else max(1, int(switch_every))
+    n_periods = (n_frames - 1) // period + 1
+    labels = np.stack([rng.permutation(np.arange(n_dom * n_dom) % 2) for _ in range(n_periods)])
+    sigma = np.where(labels[:, dom] == 1, step_fast, step_slow)  # [n_periods, N]
+    which = np.arange(1, n_frames) // period
+    steps = rng.normal(size=(n_frames - 1, len(start), 2)) * sigma[which][:, :, None]
+    walk = np.concatenate([np.zeros((1, len(start), 2)), np.cumsum(steps, axis=0)], axis=0)
+    pos = start[None] + walk + jitter * rng.normal(size=walk.shape)
+    times = dt * np.arange(n_frames)
+    return Trajectory(positions=pos, times=times, region=(0.0, float(side), 0.0, float(side)),
+                      diameters=np.ones(len(start)),
+                      source=f"planted_domains(side={side}, domain={domain}, seed={seed})")
+
+
+def channel_flow(n_disks: int = 1000, n_frames: int = 10_000, width: float = 25.0, height: float = 50.0,
+                 v_f: float = 1.0, dt: float = 0.05, domain: float = 5.0, step_slow: float = 0.01,
+                 step_fast: float = 0.05, seed: int = 0, dtype=np.float64) -> Trajectory:
+    """Disks flowing down x in [0, width], y in [0, height] at speed ``v_f``, with fluctuations.
+
+    Each disk adds a Gaussian random step per frame whose size is set by a mobility field
+    of square domains of side ``domain`` that moves down with the flow (so heterogeneity
+    persists while a disk crosses the channel).  x reflects at the walls (0.5, width - 0.5).
+    A disk whose y falls below 0 is re-inserted (y += height, ``reinserted`` True).
+    Positions only: velocities are left to finite differences.  Region (2, width - 2, 10,
+    height - 10).
+    """
+    rng = np.random.default_rng(seed)
+    pos = np.empty((n_frames, n_disks, 2), dtype=np.float64)
+    x = rng.uniform(0.5, width - 0.5, n_disks)
+    y = rng.uniform(0.0, height, n_disks)
+    n_dx = int(np.ceil(width / domain))
+    n_dy = int(np.ceil(height / domain))
+    field = rng.choice([step_slow, step_fast], size=(n_dx, n_dy))
+    reinserted = np.zeros((n_frames, n_disks), bool)
+    lo, hi = 0.5, width - 0.5
+    for f in range(n_frames):
+        if f:
+            shift = (v_f * dt * f) % height
+            ix = np.clip((x / domain).astype(int), 0, n_dx - 1)
+            iy = (((y + shift) % height) / domain).astype(int) % n_dy
+            s = field[ix, iy]
+            x = x + rng.normal(size=n_disks) * s
+            y = y - v_f * dt + rng.normal(size=n_disks) * s
+            x = np.where(x < lo, 2 * lo - x, x)
+            x = np.where(x > hi, 2 * hi - x, x)
+            out = y < 0.0
+            y = np.where(out, y + height, y)
+            reinserted[f] = out
+        pos[f, :, 0] = x
+        pos[f, :, 1] = y
+    times = dt * np.arange(n_frames)
+    diam = np.where(np.arange(n_disks) % 2 == 0, 1.0, 1.2)
+    return Trajectory(positions=pos, times=times, reinserted=reinserted, diameters=diam,
+                      region=(2.0, width - 2.0, 10.0, height - 10.0), source="channel_flow")
+
+
+def write_h5md(traj: Trajectory, path, *, step_interval: int = 1) -> None:
+    """Write ``traj`` as a minimal hopperhet H5MD 1.1 file (see the issue's layout).
+
+    position/velocity as time-dependent elements, present (i8) and reinsertions (i32, 0/1)
+    as observables, diameter, and ``/parameters/analysis_region`` when ``traj.region`` is set.
+    """
+    import h5py
+
+    n_frames = traj.n_frames
+    step = np.arange(n_frames, dtype=np.int64) * step_interval
+    with h5py.File(path, "w") as f:
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1], dtype=np.int32)
+        h.create_group("author").attrs["name"] = "hopperhet.analysis.synthetic"
+        h.create_group("creator").attrs.update({"name": "hopperhet", "version": "0"})
+        p = f.create_group("particles/disks")
+
+        def element(parent, name, value):
+            g = parent.create_group(name)
+            g["step"] = step
+            g["time"] = traj.times
+            g["value"] = value
+
+        element(p, "position", traj.positions)
+        if traj.velocities is not None:
+            element(p, "velocity", traj.velocities)
+        if traj.diameters is not None:
+            p["diameter"] = traj.diameters
+        o = f.create_group("observables/disks")
+        element(o, "present", traj.present_mask().astype(np.int8))
+        element(o, "reinsertions", traj.reinserted_mask().astype(np.int32))
+        par = f.create_group("parameters")
+        if traj.region is not None:
+            par["analysis_region"] = np.asarray(traj.region, dtype=np.float64)

@@ -1,0 +1,100 @@
+"""``hopperhet analyze`` through typer's CliRunner."""
+import json
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hopperhet.analysis import load_results
+from hopperhet.analysis.synthetic import planted_domains, write_h5md
+from hopperhet.cli.app import app
+
+runner = CliRunner()
+
+
+def invoke(*args):
+    """Run ``hopperhet analyze ARGS``.  While ``analyze`` is the only registered command,
+    typer runs it as the root command, without the sub-command name."""
+    single = len(app.registered_commands) == 1 and app.registered_callback is None and not app.registered_groups
+    return runner.invoke(app, ([] if single else ["analyze"]) + [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def run_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("runs") / "run.h5"
+    write_h5md(planted_domains(side=10, domain=5, n_frames=60, seed=2), path)
+    return path
+
+
+def test_analyze_writes_results_and_prints_the_summary(run_file, tmp_path):
+    out = tmp_path / "res.h5"
+    result = invoke(run_file, "-o", out, "--r-grid", "0.05:0.4:0.05", "--stride", "5", "--threads", "2")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout[result.stdout.index("{"):])
+    assert (tmp_path / "res.summary.json").exists()
+    assert json.loads((tmp_path / "res.summary.json").read_text()) == summary
+    res = load_results(out)
+    assert res.r.size == 8 and res.region == (0.0, 10.0, 0.0, 10.0)
+    assert summary["r_c"] == pytest.approx(res.r_c)
+    assert summary["n_t0"] == res.n_t0 == 12
+    assert len(summary["input_sha256"]) == 64
+    with h5py.File(out) as f:
+        assert f.attrs["input_path"] == str(run_file)
+
+
+def test_existing_output_is_refused_and_untouched(run_file, tmp_path):
+    out = tmp_path / "res.h5"
+    out.write_bytes(b"precious")
+    result = invoke(run_file, "-o", out)
+    assert result.exit_code == 2
+    assert "--overwrite" in result.output
+    assert out.read_bytes() == b"precious"
+    result = invoke(run_file, "-o", out, "--overwrite", "--r-grid", "0.1:0.3:0.1", "--stride", "10")
+    assert result.exit_code == 0, result.output
+    assert load_results(out).r.size == 3
+
+
+@pytest.mark.parametrize("args,option", [
+    (["--r-grid", "0.5:0.1:0.05"], "--r-grid"),
+    (["--r-grid", "0:1:0.1"], "--r-grid"),
+    (["--r-grid", "a:b"], "--r-grid"),
+    (["--l-grid", "0.5:5:0.5"], "--l-grid"),
+    (["--region", "1,0,0,1"], "--region"),
+    (["--region", "1,2,3"], "--region"),
+    (["--region", "100,101,100,101"], "--region"),  # no disk in it
+    (["--stride", "0"], "--stride"),
+    (["--stride", "100000"], "--stride"),  # longer than the record
+    (["--threads", "0"], "--threads"),
+])
+def test_bad_options_exit_2_and_name_the_option(run_file, tmp_path, args, option):
+    out = tmp_path / "bad.h5"
+    result = invoke(run_file, "-o", out, *args)
+    assert result.exit_code == 2, result.output
+    assert option in result.output
+    assert not out.exists()
+
+
+def test_unreadable_input_exits_1(tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not hdf5")
+    result = invoke(bad, "-o", tmp_path / "out.h5")
+    assert result.exit_code == 1
+    assert "not an HDF5 file" in result.output
+
+
+def test_help_lists_the_options():
+    result = invoke("--help")
+    assert result.exit_code == 0
+    for option in ("--r-grid", "--l-grid", "--region", "--stride", "--threads", "--overwrite"):
+        assert option in result.output
+
+
+def test_imports_stay_light():
+    import subprocess
+    import sys
+
+    code = ("import sys, hopperhet.cli.analyze; heavy = [m for m in ('taichi', 'numpy', 'h5py') if m in sys.modules];"
+            "import hopperhet.analysis; heavy += [m for m in ('taichi',) if m in sys.modules]; print(heavy)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -1,0 +1,145 @@
+"""Cases with exact answers, and the planted-heterogeneity check of xi(r)."""
+import math
+
+import numpy as np
+import pytest
+
+from hopperhet.analysis import AnalysisSettings, Trajectory, run_analysis
+from hopperhet.analysis.coarse import xi_peak
+from hopperhet.analysis.pipeline import prepare
+from hopperhet.analysis.relaxation import first_passage_times
+from hopperhet.analysis.synthetic import planted_domains
+
+
+def lattice(n_side=4, spacing=1.5):
+    g = np.arange(n_side) * spacing
+    xx, yy = np.meshgrid(g, g)
+    return np.stack([xx.ravel(), yy.ravel()], axis=1)
+
+
+def item_tau(traj, settings):
+    prep = prepare(traj, settings)
+    tau, ncross = first_passage_times(traj.times, prep.steps, prep.origins, settings.r_values())
+    return prep, tau, ncross
+
+
+def test_ballistic_motion_gives_r_over_v():
+    """Half the disks fly at velocity +u, half at -u (so v_f = 0): tau_R = r / |u| exactly."""
+    n_frames, dt = 40, 0.25
+    u = np.array([0.3, 0.4])  # |u| = 0.5
+    start = lattice()
+    sign = np.where(np.arange(len(start)) % 2 == 0, 1.0, -1.0)
+    times = dt * np.arange(n_frames)
+    pos = start[None] + sign[None, :, None] * u[None, None, :] * times[:, None, None]
+    vel = np.broadcast_to(sign[None, :, None] * u, pos.shape)
+    traj = Trajectory(positions=pos, times=times, velocities=vel, region=(-100.0, 100.0, -100.0, 100.0))
+    settings = AnalysisSettings(stride=5)
+    prep, tau, ncross = item_tau(traj, settings)
+    r = settings.r_values()
+    np.testing.assert_allclose(prep.v_f, 0.0, atol=1e-15)
+    # an origin at frame t0 has (F - 1 - t0) dt of record left: r reached iff r <= |u| * that
+    left = (n_frames - 1 - prep.origins.frame) * dt * 0.5
+    expected = np.where(r[None, :] <= left[:, None] + 1e-12, r[None, :] / 0.5, np.nan)
+    np.testing.assert_allclose(tau, expected, rtol=1e-12, atol=1e-12)
+    res = run_analysis(traj, settings)
+    np.testing.assert_allclose(res.tau_mean[0], r / 0.5, rtol=1e-12)
+    # every disk at speed 1/2 relative to the flow: MSD = (t/2)^2 exactly
+    np.testing.assert_allclose(res.msd["all"], (0.5 * res.msd_lag_time) ** 2, rtol=1e-12)
+    assert res.exponent_short == pytest.approx(2.0, abs=1e-9)
+
+
+def test_translating_lattice_has_no_flow_subtracted_motion():
+    """A lattice translating uniformly: v_f is the motion, R = 0, every tau censored, MSD = 0.
+
+    (With acceleration a, centred differences leave dr = a dt^2 per step: the paper's
+    dr = r(t) - r(t - dt) - v_f(t - dt) dt is exact only for uniform motion.)"""
+    n_frames, dt = 30, 0.1
+    times = dt * np.arange(n_frames)
+    shift = np.stack([0.7 * times, -1.3 * times], axis=1)
+    pos = lattice()[None] + shift[:, None, :]
+    traj = Trajectory(positions=pos, times=times, region=(-50.0, 50.0, -50.0, 50.0))
+    settings = AnalysisSettings(stride=4)
+    res = run_analysis(traj, settings)
+    assert np.all(np.isnan(res.tau_mean))
+    np.testing.assert_array_equal(res.censored_fraction, 1.0)
+    np.testing.assert_array_equal(res.n_samples, 0)
+    assert np.nanmax(res.msd["all"]) < 1e-24
+    assert math.isnan(res.r_c) and math.isnan(res.xi_star)
+    assert res.tau_c_values.size == 0
+    np.testing.assert_allclose(res.v_f, np.broadcast_to([0.7, -1.3], res.v_f.shape), atol=1e-12)
+
+
+def test_disk_leaving_region_is_censored():
+    """A disk that leaves A before moving r is censored; the same disk in a big A is not."""
+    n_frames, dt = 30, 0.1
+    times = dt * np.arange(n_frames)
+    start = lattice(4, 1.2)
+    vel = np.zeros((n_frames, len(start), 2))
+    vel[:, 0, 0] = 1.0  # disk 0 runs along +x at speed 1
+    pos = start[None] + np.cumsum(vel * dt, axis=0) - vel[:1] * dt
+    r_grid = (0.5, 1.5, 0.5)
+    small = Trajectory(positions=pos, times=times, velocities=vel, region=(-0.5, 1.0, -0.5, 4.5))
+    big = small.replace(region=(-0.5, 100.0, -0.5, 4.5))
+    _, tau_small, _ = item_tau(small, AnalysisSettings(stride=29, r_grid=r_grid))
+    prep, tau_big, _ = item_tau(big, AnalysisSettings(stride=29, r_grid=r_grid))
+    k = int(np.nonzero(prep.origins.disk == 0)[0][0])
+    assert np.all(np.isfinite(tau_big[k]))
+    # disk 0 starts at x = 0 and leaves A (x > 1) after 1 time unit: it moves < 1 relative to the flow
+    assert np.isfinite(tau_small[k, 0]) and np.all(np.isnan(tau_small[k, 1:]))
+    res = run_analysis(small, AnalysisSettings(stride=29, r_grid=r_grid))
+    assert res.censored_fraction[1] > 0
+
+
+def test_reinsertion_ends_a_segment():
+    """A disk re-inserted mid-record is followed only up to the jump; the jump is no motion."""
+    n_frames, dt = 20, 0.1
+    times = dt * np.arange(n_frames)
+    start = lattice(3, 1.5)
+    pos = np.repeat(start[None], n_frames, axis=0)
+    pos[10:, 0] += np.array([0.0, 2.0])  # disk 0 jumps by 2 at frame 10
+    reinserted = np.zeros((n_frames, len(start)), bool)
+    reinserted[10, 0] = True
+    traj = Trajectory(positions=pos, times=times, reinserted=reinserted, velocities=np.zeros_like(pos),
+                      region=(-1.0, 10.0, -1.0, 10.0))
+    prep, tau, _ = item_tau(traj, AnalysisSettings(stride=19))
+    assert np.all(np.isnan(tau))
+    assert prep.origins.end[0] == 9
+
+
+def test_m2_is_one_at_l_equal_one():
+    res = run_analysis(planted_domains(side=12, domain=4, n_frames=120, seed=5),
+                       AnalysisSettings(stride=10, r_grid=(0.05, 0.5, 0.05)))
+    assert res.l[0] == 1.0
+    finite = np.isfinite(res.m2[:, 0])
+    assert finite.all()
+    np.testing.assert_array_equal(res.m2[:, 0], 1.0)
+    # coarse graining removes variance: m2 < 1 beyond l = 1 on the whole grid
+    assert np.all(res.m2[:, -1] < 1.0)
+
+
+def test_xi_peak_parabola_is_exact_for_a_parabola():
+    r = np.linspace(0.1, 1.0, 10)
+    xi = 5.0 - 3.0 * (r - 0.437) ** 2
+    p = xi_peak(r, xi)
+    assert p.refined and p.r_c == pytest.approx(0.437, abs=1e-12) and p.xi_star == pytest.approx(5.0, abs=1e-12)
+    assert p.r_c_grid == pytest.approx(0.4)
+    edge = xi_peak(r, r)  # peak at the grid end: not refined
+    assert not edge.refined and edge.r_c == 1.0
+
+
+@pytest.fixture(scope="module")
+def planted():
+    settings = AnalysisSettings(stride=20, r_grid=(0.05, 1.0, 0.05))
+    return {s: run_analysis(planted_domains(side=24, domain=s, seed=3), settings) for s in (4, 8)}
+
+
+def test_planted_domains_give_a_peak_in_xi(planted):
+    for s, res in planted.items():
+        k = int(np.nanargmax(res.xi))
+        assert 0 < k < len(res.r) - 1, f"S = {s}: peak at the grid edge"
+        assert res.xi_star > 1.2 * max(res.xi[0], res.xi[-1]), f"S = {s}: no clear peak"
+        assert np.isfinite(res.r_c_err) and np.isfinite(res.xi_star_err)
+
+
+def test_xi_star_grows_with_domain_size(planted):
+    assert planted[8].xi_star > 1.5 * planted[4].xi_star
