@@ -1,0 +1,128 @@
+"""The whole chain, sweep -> analyze -> figures, through the ``hopperhet`` command line.
+
+    python paper_figures/run_chain.py --short [--dry-run] [--workdir DIR] [--overwrite] [--movie]
+    python paper_figures/run_chain.py --paper [--dry-run] [--workdir DIR] [--overwrite] [--movie]
+
+Steps (each a ``hopperhet`` command run with subprocess; ``--dry-run`` only prints them):
+
+1. sweep: one ``hopperhet simulate --scene hopper --vf V --set run.seed=S ... -o
+   DIR/runs/vf<V>_seed<S>.h5`` per flow velocity V and seed S (a loop over ``simulate``;
+   ``hopperhet sweep`` can replace it once its interface is settled); the short mode sets
+   the opening D (``--set hopper.opening=D``, files D<D>_seed<S>.h5) instead of ``--vf``;
+2. analyze: ``hopperhet analyze DIR/runs/X.h5 -o DIR/results/X.h5`` per run;
+3. figures: ``hopperhet figures DIR/results/*.h5 -o DIR/figures`` (with ``--movie``: the
+   movie of the first run at the slowest v_f as well).
+
+Modes:
+
+* ``--short``: a smoke test of the chain in a few minutes: tiny scenes (N = 200, total
+  time 30, the first 10 discarded), openings D = 6 and 12 (two flow velocities; no --vf,
+  whose calibration is for N = 1000 and may not be shipped yet), two seeds each.  Its
+  numbers mean nothing physically (200 disks do not fill the channel densely).
+* ``--paper``: the paper's protocol: N = 1000, total time 1000, the first 500 discarded,
+  v_f = 0.45, 1.13 and 2.05 (``--vf``: D from the shipped calibration), seeds 1, 2, 3.
+
+A step whose output file exists is skipped (so an interrupted chain resumes where it
+stopped) unless ``--overwrite``, which reruns it and passes ``--overwrite`` on.  The chain
+stops at the first failing command, with its exit status.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+#: Per mode: the flows (file stem, the simulate options that set the flow velocity), the
+#: seeds and the --set overrides of every run.
+MODES = {
+    "short": dict(flows=(("D6", ("--set", "hopper.opening=6")), ("D12", ("--set", "hopper.opening=12"))),
+                  seeds=(1, 2), sets=("particles.n=200", "run.total_time=30", "run.discard_time=10")),
+    "paper": dict(flows=tuple((f"vf{v:.2f}", ("--vf", f"{v:g}")) for v in (0.45, 1.13, 2.05)),
+                  seeds=(1, 2, 3), sets=("particles.n=1000", "run.total_time=1000", "run.discard_time=500")),
+}
+
+
+@dataclass(frozen=True)
+class Step:
+    """One command of the chain and the file it makes (None: the figures folder, always run)."""
+
+    stage: str
+    argv: tuple[str, ...]
+    output: Path | None
+
+
+def hopperhet_command() -> list[str]:
+    """The ``hopperhet`` console script of this Python (its venv), else the one on PATH."""
+    import shutil
+
+    here = Path(sys.executable).parent / "hopperhet"
+    if here.exists():
+        return [str(here)]
+    found = shutil.which("hopperhet")
+    return [found] if found else [sys.executable, "-c", "from hopperhet.cli.app import main; main()"]
+
+
+def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = False,
+         hopperhet: list[str] | None = None) -> list[Step]:
+    """Every command of the chain in order (see the module docstring)."""
+    cfg = MODES[mode]
+    exe = list(hopperhet or hopperhet_command())
+    again = ["--overwrite"] if overwrite else []
+    runs, results, figures = workdir / "runs", workdir / "results", workdir / "figures"
+    steps, result_files = [], []
+    for flow, flow_args in cfg["flows"]:
+        for seed in cfg["seeds"]:
+            stem = f"{flow}_seed{seed}"
+            run, res = runs / f"{stem}.h5", results / f"{stem}.h5"
+            sets = [a for s in (*cfg["sets"], f"run.seed={seed}") for a in ("--set", s)]
+            steps.append(Step("simulate", tuple(exe + ["simulate", "--scene", "hopper", *flow_args, *sets,
+                                                       "-o", str(run), *again]), run))
+            steps.append(Step("analyze", tuple(exe + ["analyze", str(run), "-o", str(res), *again]), res))
+            result_files.append(res)
+    first_run, first_res = steps[0].output, steps[1].output
+    extra = ["--movie", str(first_run), "--movie-results", str(first_res)] if movie else []
+    steps.append(Step("figures", tuple(exe + ["figures", *map(str, result_files), "-o", str(figures),
+                                              "--overwrite", *extra]), None))
+    return steps
+
+
+def run(steps: list[Step], *, dry_run: bool, overwrite: bool) -> int:
+    """Run the steps in order; skip one whose output exists unless ``overwrite``."""
+    for step in steps:
+        line = shlex.join(step.argv)
+        if step.output is not None and step.output.exists() and not overwrite:
+            print(f"# {step.stage}: {step.output} exists, skipped\n# {line}", flush=True)
+            continue
+        print(line, flush=True)
+        if dry_run:
+            continue
+        if step.output is not None:
+            step.output.parent.mkdir(parents=True, exist_ok=True)
+        rc = subprocess.call(list(step.argv))
+        if rc != 0:
+            print(f"# {step.stage} failed with exit status {rc}; stopping", file=sys.stderr)
+            return rc
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    mode = parser.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--short", action="store_const", const="short", dest="mode", help="tiny smoke-test scenes")
+    mode.add_argument("--paper", action="store_const", const="paper", dest="mode", help="the paper's protocol")
+    parser.add_argument("--workdir", type=Path, default=None, help="folder for runs/, results/, figures/ "
+                        "(default: out/chain-<mode>)")
+    parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    parser.add_argument("--overwrite", action="store_true", help="rerun steps whose output exists")
+    parser.add_argument("--movie", action="store_true", help="also make the movie of the first run")
+    args = parser.parse_args(argv)
+    workdir = args.workdir or Path("out") / f"chain-{args.mode}"
+    steps = plan(args.mode, workdir, overwrite=args.overwrite, movie=args.movie)
+    return run(steps, dry_run=args.dry_run, overwrite=args.overwrite)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
