@@ -90,11 +90,12 @@ def test_help_lists_the_options():
         assert option in result.output
 
 
-def test_imports_stay_light():
+def test_imports_stay_light(tmp_path):
     import subprocess
     import sys
 
     code = ("import sys, hopperhet.cli.analyze; heavy = [m for m in ('taichi', 'numpy', 'h5py') if m in sys.modules];"
             "import hopperhet.analysis; heavy += [m for m in ('taichi',) if m in sys.modules]; print(heavy)")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    # run outside the work tree, so the installed package is imported, not the source folder
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
     assert out.stdout.strip() == "[]"

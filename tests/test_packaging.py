@@ -34,7 +34,9 @@ def test_no_plain_cli_package_in_the_distribution():
         assert any(f.as_posix().endswith("hopperhet/cli/app.py") for f in files)
 
 
-def test_help_does_not_import_taichi():
+def test_help_does_not_import_taichi(tmp_path):
     code = "import sys; import hopperhet.cli.app; print('taichi' in sys.modules, 'h5py' in sys.modules)"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    # run outside the work tree, so the installed package is imported, not the source folder
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=tmp_path).stdout
     assert out.split() == ["False", "False"]
