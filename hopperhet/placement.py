@@ -70,8 +70,7 @@ def place_disks(geometry: SceneGeometry, diameter: np.ndarray, area_fraction: fl
         sites = lattice_sites(geometry, spacing, 0.5 * d_max + jitter, base + 0.5 * d_max + jitter, n, y_max)
         if len(sites) < n:
             raise ValueError(f"only {len(sites)} of {n} disks fit at area fraction {area_fraction}")
-        order = np.argsort(rng.uniform(seed, rng.STREAM_JITTER, np.arange(n) + 3 * n), kind="stable")
-        pos[:] = sites[order]
+        pos[:] = sites  # row order: disks near in space are near in memory (species are already random)
         u = rng.uniform(seed, rng.STREAM_JITTER, np.arange(2 * n)).reshape(n, 2)
         pos += (2.0 * u - 1.0) * jitter
         return pos

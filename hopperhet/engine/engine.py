@@ -144,6 +144,7 @@ class EventEngine:
         self.ev_partner = ti.field(i32, n)
         self.ev_pcount = ti.field(i64, n)
         self.tree = ti.field(i32, 2 * self.P)
+        self.tree_t = ti.field(f64, 2 * self.P)  # event time of the node's winner (no indirection)
         self.cell_count = ti.field(i32, self.n_cells)
         self.cell_list = ti.field(i32, (self.n_cells, self.cap))
         self.disk_cell = ti.field(i32, n)
@@ -218,6 +219,7 @@ class EventEngine:
         pos, vel, t_loc, radius, mass, present = self.pos, self.vel, self.t_loc, self.radius, self.mass, self.present
         ncoll, coll_since, reins_total, reins_since = self.ncoll, self.coll_since, self.reins_total, self.reins_since
         ev_time, ev_kind, ev_partner, ev_pcount, tree = self.ev_time, self.ev_kind, self.ev_partner, self.ev_pcount, self.tree
+        tree_t = self.tree_t
         cell_count, cell_list, disk_cell, disk_slot = self.cell_count, self.cell_list, self.disk_cell, self.disk_slot
         wall_p, wall_n, wall_u, wall_b, corner_p = self.wall_p, self.wall_n, self.wall_u, self.wall_b, self.corner_p
         par, seed, clock, status, zero_run = self.par, self.seed, self.clock, self.status, self.zero_run
@@ -300,22 +302,31 @@ class EventEngine:
             disk_cell[i] = -1
 
         @ti.func
-        def earlier(a, b):
-            out = a
-            if a < 0:
-                out = b
-            elif b >= 0:
-                ta = ev_time[a]
-                tb = ev_time[b]
-                if tb < ta or (tb == ta and b < a):
-                    out = b
-            return out
+        def settle(k):
+            """Node k takes the earlier of its children (ties to the lower disk index)."""
+            a = tree[2 * k]
+            b = tree[2 * k + 1]
+            ta = tree_t[2 * k]
+            tb = tree_t[2 * k + 1]
+            if b >= 0 and (a < 0 or tb < ta or (tb == ta and b < a)):
+                tree[k] = b
+                tree_t[k] = tb
+            else:
+                tree[k] = a
+                tree_t[k] = ta
 
         @ti.func
         def tree_update(i):
-            k = (P + i) >> 1
+            """Replay disk i's path to the root; stop where a node's winner no longer changes."""
+            leaf = P + i
+            tree_t[leaf] = ev_time[i]
+            k = leaf >> 1
             while k >= 1:
-                tree[k] = earlier(tree[2 * k], tree[2 * k + 1])
+                w0 = tree[k]
+                t0 = tree_t[k]
+                settle(k)
+                if tree[k] == w0 and tree_t[k] == t0 and w0 != i:
+                    break
                 k >>= 1
 
         @ti.func
@@ -348,12 +359,18 @@ class EventEngine:
                     best = ce[0]
                     kind = ev.CELL
                     partner = ti.cast(ce[1], ti.i32)
+                # a wall farther than the disk can travel before its cell exit cannot come first
+                reach = INF
+                if best < INF:
+                    reach = v.norm() * best + 0.5 * G * best * best
                 for w in ti.static(range(NW)):
-                    tw = wall_contact_time(r, v, R, wall_p[w], wall_n[w], wall_u[w], wall_b[w], G)
-                    if tw < best:
-                        best = tw
-                        kind = ev.WALL
-                        partner = w
+                    n_w = wall_n[w]
+                    if n_w.dot(r - wall_p[w]) - R <= reach:
+                        tw = wall_contact_time(r, v, R, wall_p[w], n_w, wall_u[w], wall_b[w], G)
+                        if tw < best:
+                            best = tw
+                            kind = ev.WALL
+                            partner = w
                 for k in ti.static(range(NC)):
                     tmax = ti.min(best, par[iHOR])
                     tc = corner_contact_time(r, v, R, corner_p[k], G, tmax)
@@ -367,10 +384,10 @@ class EventEngine:
                         best = to
                         kind = ev.OUTLET
                         partner = 0
-                for dy in range(-1, 2):
+                for dy in ti.static(range(-1, 2)):
                     ny = cy + dy
                     if 0 <= ny < NCY:
-                        for dx in range(-1, 2):
+                        for dx in ti.static(range(-1, 2)):
                             nx = cx + dx
                             if 0 <= nx < NCX:
                                 cc = ny * NCX + nx
@@ -593,10 +610,13 @@ class EventEngine:
         def rebuild_tree():
             for k in range(P):
                 tree[P + k] = k if k < N else -1
+                if k < N:
+                    tree_t[P + k] = ev_time[k]
+                else:
+                    tree_t[P + k] = INF
             ti.loop_config(serialize=True)
             for m in range(P - 1):
-                k = P - 1 - m
-                tree[k] = earlier(tree[2 * k], tree[2 * k + 1])
+                settle(P - 1 - m)
 
         @ti.kernel
         def scan_state():

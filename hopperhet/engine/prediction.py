@@ -60,16 +60,13 @@ def cell_exit_time(r, v, lo, hi, G):
     """
     best = INF
     direction = -1
-    if lo[0] > -INF:
-        t = quadratic_first_root(0.0, v[0], r[0] - lo[0])
-        if t < best:
-            best = t
-            direction = 0
-    if hi[0] < INF:
-        t = quadratic_first_root(0.0, -v[0], hi[0] - r[0])
-        if t < best:
-            best = t
-            direction = 1
+    # x: straight line, only the side it moves towards (same result as the quadratic rule)
+    if v[0] < 0.0 and lo[0] > -INF:
+        best = ti.max(r[0] - lo[0], 0.0) / -v[0]
+        direction = 0
+    elif v[0] > 0.0 and hi[0] < INF:
+        best = ti.max(hi[0] - r[0], 0.0) / v[0]
+        direction = 1
     if lo[1] > -INF:
         t = quadratic_first_root(-0.5 * G, v[1], r[1] - lo[1])
         if t < best:
