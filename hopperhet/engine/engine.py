@@ -394,12 +394,20 @@ class EventEngine:
                                 for s in range(cell_count[cc]):
                                     j = cell_list[cc, s]
                                     if j != i:
-                                        tp = pair_contact_time(r - position_at(j, t), v - velocity_at(j, t), R + radius[j])
-                                        if tp < best:
-                                            best = tp
-                                            kind = ev.PAIR
-                                            partner = j
-                                            pcount = ncoll[j]
+                                        dr = r - position_at(j, t)
+                                        dv = v - velocity_at(j, t)
+                                        b = dr.dot(dv)
+                                        # receding pairs never collide; approaching ones no sooner than
+                                        # C / (-2b) (C = |dr|^2 - sigma^2): skip those that cannot win
+                                        if b < 0.0:
+                                            sigma = R + radius[j]
+                                            if dr.dot(dr) - sigma * sigma < -2.0 * b * best:
+                                                tp = pair_contact_time(dr, dv, sigma)
+                                                if tp < best:
+                                                    best = tp
+                                                    kind = ev.PAIR
+                                                    partner = j
+                                                    pcount = ncoll[j]
             ev_time[i] = t + best
             ev_kind[i] = kind
             ev_partner[i] = partner
