@@ -305,8 +305,8 @@ class SimulationConfig:
             if "=" not in item:
                 raise ConfigError("--set", item, "key=value")
             key, raw = (s.strip() for s in item.split("=", 1))
-            section, name = _resolve_key(key)
             value = _parse_value(raw)
+            section, name = _resolve_key(key, value)
             if section is None:
                 data[name] = value
             else:
@@ -317,18 +317,19 @@ class SimulationConfig:
 _SECTION_TYPES = {"particles": Particles, "collisions": Collisions, "box": Box, "hopper": Hopper, "run": Run}
 
 
-def _resolve_key(key: str) -> tuple[str | None, str]:
+def _resolve_key(key: str, value: Any = None) -> tuple[str | None, str]:
     if key == "scene":
         return None, "scene"
     if "." in key:
         section, name = key.split(".", 1)
         if section not in _SECTION_TYPES or name not in {f.name for f in fields(_SECTION_TYPES[section])}:
-            raise ConfigError(key, None, "a known parameter such as collisions.mu or run.seed")
+            raise ConfigError(key, value, "a known parameter such as collisions.mu or run.seed")
         return section, name
     owners = [s for s, c in _SECTION_TYPES.items() if key in {f.name for f in fields(c)}]
     if len(owners) != 1:
-        allowed = "a known parameter" if not owners else f"one of {', '.join(o + '.' + key for o in owners)}"
-        raise ConfigError(key, None, allowed)
+        allowed = ("a known parameter such as collisions.mu or run.seed" if not owners
+                   else f"a full key: one of {', '.join(o + '.' + key for o in owners)}")
+        raise ConfigError(key, value, allowed)
     return owners[0], key
 
 
