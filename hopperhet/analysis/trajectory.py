@@ -302,7 +302,7 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
             frames, positions, times, present, reinserted, velocities)
     try:
         return Trajectory(positions=positions, times=times, present=present, reinserted=reinserted,
-                          velocities=velocities, diameters=diameters, region=region, source=path)
+                          velocities=velocities, diameters=diameters, region=region, source=os.path.abspath(path))
     except TrajectoryError as exc:
         raise TrajectoryError(f"{path}: {exc}") from None
 
