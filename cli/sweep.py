@@ -1,0 +1,258 @@
+"""``hopperhet sweep``: a set of runs (v_f or opening x seed) in parallel, restartable.
+
+Parses the options into a :class:`hopperhet.sweep.SweepPlan`, picks the backend (a running
+dask cluster, a dask LocalCluster, or the local process pool), runs
+:func:`hopperhet.sweep.run_sweep` with a line per run as it ends (and a progress bar over
+the runs when stderr is a terminal).  Rerunning the same command skips the finished runs
+and resumes the killed ones.  Interrupted (Ctrl-C, SIGTERM), it stops the runs in progress
+at their last batch of events, their files intact, and exits 130.
+
+Several values are given to ``--vf``, ``--openings`` and ``--seeds`` comma-separated
+(``--vf 0.45,1.13,2.05``) or by repeating the option (``--seeds 1 --seeds 2``); a TOML list
+in ``--set`` sweeps that parameter (``--set collisions.mu=[0.8,0.9]``).
+
+Exit codes: 0 every run is complete; 1 a run failed (sweep.json holds its message);
+2 a bad option or configuration value (the message names it).
+"""
+from __future__ import annotations
+
+import contextlib
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+
+def _multi_hint(option: str) -> str:
+    return f"give several values comma-separated ({option} 1,2) or repeat the option ({option} 1 {option} 2)"
+
+
+def sweep(
+    outdir: Path = typer.Option(..., "-o", "--output", help="Folder for the run files and sweep.json.",
+                                show_default=False),
+    vf: List[str] = typer.Option([], "--vf", metavar="VF[,VF...]",
+                                 help="Flow velocities v_f; the opening comes from the calibration table "
+                                      "(hopper default: 0.45,1.13,2.05 unless an opening is given)."),
+    openings: List[str] = typer.Option([], "--openings", metavar="D[,D...]",
+                                       help="Hopper openings D, instead of --vf."),
+    seeds: List[str] = typer.Option([], "--seeds", metavar="SEED[,SEED...]", help="Seeds (default 1,2,3)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="Base TOML configuration file."),
+    set_: List[str] = typer.Option([], "--set", metavar="KEY=VALUE",
+                                   help="Override a parameter; a TOML list sweeps it (hopper.opening=[6,8])."),
+    workers: Optional[int] = typer.Option(None, "--workers",
+                                          help="Parallel runs (default: the CPU cores, at most one per run)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", metavar="ADDRESS",
+                                            help="A running dask scheduler (tcp://host:8786)."),
+    local_pool: bool = typer.Option(False, "--local-pool", help="Use the local process pool even if dask is "
+                                                                 "installed."),
+    dry_run: bool = typer.Option(False, "--dry-run", help="Print the plan as JSON and run nothing."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress display."),
+) -> None:
+    """Run a sweep of scenes (v_f or opening x seed) in parallel, one Taichi thread per run."""
+    from hopperhet.config import ConfigError
+
+    err = lambda msg: typer.echo(msg, err=True)  # noqa: E731
+    if workers is not None and workers < 1:
+        raise typer.BadParameter(f"{workers} is not allowed: expected an integer >= 1", param_hint="'--workers'")
+    if scheduler is not None and (local_pool or workers is not None):
+        raise typer.BadParameter("a running cluster has its own workers: drop --local-pool and --workers",
+                                 param_hint="'--scheduler'")
+    if outdir.exists() and not outdir.is_dir():
+        raise typer.BadParameter(f"{outdir} exists and is not a folder", param_hint="'-o' / '--output'")
+    vfs = _numbers(vf, float, "--vf")
+    opening_list = _numbers(openings, float, "--openings")
+    seed_list = _numbers(seeds, int, "--seeds")
+    if vfs and opening_list:
+        raise typer.BadParameter("give either --vf or --openings", param_hint="'--vf' / '--openings'")
+    try:
+        plan = _plan(outdir, config, set_, vfs, opening_list, seed_list)
+    except ConfigError as exc:
+        option = {"hopper.opening": "--openings" if opening_list else None,
+                  "run.seed": "--seeds" if seed_list else None}.get(exc.parameter)
+        err(f"Error: {option + ': ' if option else ''}{exc}")
+        raise typer.Exit(2) from None
+
+    from hopperhet.sweep import RunStatus, is_finished, make_backend, plan_record, run_sweep
+
+    if dry_run:
+        import json
+
+        statuses = {r.name: RunStatus(r.name, str(r.output), "skipped") for r in plan.runs if is_finished(r)}
+        typer.echo(json.dumps(plan_record(plan, statuses), indent=2))
+        return
+    n_todo = sum(not is_finished(r) for r in plan.runs)
+    n_workers = workers if workers is not None else max(1, min(n_todo, _cores()))
+    try:
+        if n_todo == 0:  # every run is finished: start no cluster for nothing
+            backend = make_backend(workers=1, local_pool=True)
+        else:
+            backend = make_backend(workers=None if scheduler else n_workers, scheduler=scheduler,
+                                   local_pool=local_pool)
+    except ConfigError as exc:
+        err(f"Error: {exc}")
+        raise typer.Exit(2) from None
+    except OSError as exc:  # the scheduler cannot be reached
+        err(f"Error: --scheduler {scheduler}: cannot connect ({exc})")
+        raise typer.Exit(2) from None
+    try:
+        with _stop_on_sigterm(), backend, _Display(len(plan), disabled=quiet) as display:
+            display.note(f"{len(plan)} runs, {n_todo} to run on {backend.name}; plan in {plan.plan_file}"
+                         if n_todo else f"all {len(plan)} runs are finished; plan in {plan.plan_file}")
+            statuses = run_sweep(plan, backend, progress=display.update)
+    except KeyboardInterrupt:
+        err(f"Interrupted: the runs in progress stopped at their last batch; run the same command again to "
+            f"resume them (status in {plan.plan_file}).")
+        raise typer.Exit(130) from None
+    failed = [s for s in statuses if not s.ok]
+    counts = {}
+    for s in statuses:
+        counts[s.status] = counts.get(s.status, 0) + 1
+    typer.echo(f"{len(statuses)} runs: " + ", ".join(f"{v} {k}" for k, v in counts.items())
+               + f"; see {plan.plan_file}")
+    if failed:
+        raise typer.Exit(1)
+
+
+@contextlib.contextmanager
+def _stop_on_sigterm():
+    """SIGTERM raises KeyboardInterrupt while the sweep runs, so its workers are shut down too."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _numbers(values: List[str], kind, option: str) -> list:
+    out = []
+    for item in values:
+        for word in item.replace(",", " ").split():
+            try:
+                out.append(kind(word))
+            except ValueError:
+                what = "a number" if kind is float else "an integer"
+                raise typer.BadParameter(f"{word!r} is not {what}; {_multi_hint(option)}",
+                                         param_hint=f"'{option}'") from None
+    if values and not out:
+        raise typer.BadParameter(f"no value given; {_multi_hint(option)}", param_hint=f"'{option}'")
+    return out
+
+
+def _plan(outdir, config_path, assignments, vfs, openings, seeds):
+    """The plan of the options (ConfigError names a bad option or parameter)."""
+    import tomllib
+
+    from hopperhet.config import ConfigError, SimulationConfig
+    from hopperhet.sweep import PAPER_SEEDS, PAPER_VF, plan_sweep
+
+    text = None
+    if config_path is not None:
+        try:
+            text = Path(config_path).read_text()
+        except OSError as exc:
+            raise ConfigError("--config", str(config_path), f"a readable TOML file ({exc.strerror})") from None
+        base = SimulationConfig.from_toml(text)
+    else:
+        base = SimulationConfig()
+    scalars, grid = [], {}
+    for item in assignments:
+        key, value = _split_assignment(item)
+        if isinstance(value, list):
+            grid[key] = value
+        else:
+            scalars.append(item)
+    base = base.with_overrides(scalars) if scalars else base
+    if openings:
+        if any(k in grid for k in ("hopper.opening", "opening")):
+            raise ConfigError("--openings", openings, "either --openings or a hopper.opening list, not both")
+        grid = {"hopper.opening": openings, **grid}
+    if (openings or vfs) and base.scene != "hopper":
+        option = "--vf" if vfs else "--openings"
+        raise ConfigError(option, vfs or openings, f"a hopper scene (scene = {base.scene!r} has no opening)")
+    opening_given = bool(openings) or any(_split_assignment(a)[0] in ("hopper.opening", "opening") for a in assignments)
+    if text is not None:
+        opening_given = opening_given or "opening" in tomllib.loads(text).get("hopper", {})
+    if vfs or opening_given or base.scene != "hopper":
+        return plan_sweep(base, outdir, vf=vfs or None, seeds=seeds or PAPER_SEEDS, grid=grid)
+    try:  # the paper's v_f by default
+        return plan_sweep(base, outdir, vf=PAPER_VF, seeds=seeds or PAPER_SEEDS, grid=grid)
+    except ConfigError as exc:
+        if exc.parameter != "--vf":
+            raise
+        raise ConfigError("--vf", exc.value, f"{exc.allowed}; the hopper sweeps --vf "
+                          f"{','.join(map(str, PAPER_VF))} by default: give --openings D1,D2,... or "
+                          f"--set hopper.opening=... instead") from None
+
+
+def _split_assignment(item: str):
+    import tomllib
+
+    from hopperhet.config import ConfigError
+
+    if "=" not in item:
+        raise ConfigError("--set", item, "key=value")
+    key, raw = (s.strip() for s in item.split("=", 1))
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def _cores() -> int:
+    from hopperhet.sweep import default_workers
+
+    return default_workers()
+
+
+class _Display:
+    """A line per run as it ends (stdout, failures on stderr); on a terminal, a rich progress bar
+    over the runs on stderr, the lines printed above it."""
+
+    def __init__(self, total: int, disabled: bool):
+        self.total, self.done = total, 0
+        self.disabled = disabled or not sys.stderr.isatty()
+        self._progress = self._task = None
+
+    def __enter__(self):
+        if not self.disabled:
+            from rich.console import Console
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._progress = Progress(TextColumn("runs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                                      console=Console(stderr=True), transient=True)
+            self._progress.__enter__()
+            self._task = self._progress.add_task("sweep", total=self.total)
+        return self
+
+    def note(self, text: str) -> None:
+        typer.echo(text, err=True)
+
+    def update(self, status) -> None:
+        self.done += 1
+        line = f"[{self.done}/{self.total}] {status.name}: {status.status}"
+        if status.status not in ("skipped", "failed"):
+            line += f" ({status.wall_seconds:.1f} s)"
+        if status.message:
+            line += f": {status.message}"
+        if self._progress is not None:
+            self._progress.console.print(line, markup=False, highlight=False)
+            self._progress.update(self._task, completed=self.done)
+        else:
+            typer.echo(line, err=status.status == "failed")
+
+    def __exit__(self, *exc):
+        if self._progress is not None:
+            self._progress.__exit__(*exc)
+            self._progress = None
