@@ -86,11 +86,18 @@ def _box(config: SimulationConfig, diameter: np.ndarray):
     return geometry, pos, _initial_velocities(len(diameter), b.initial_speed, config.run.seed)
 
 
+#: Narrowest channel, in largest diameters: 2 d_max margins on each side leave 2 d_max for region A.
+MIN_WIDTH_DIAMETERS = 6.0
+
+
 def _hopper(config: SimulationConfig, diameter: np.ndarray):
     h = config.hopper
     d_max = float(np.max(diameter))
     if h.opening <= 0 or h.opening >= h.width:
         raise ConfigError("hopper.opening", h.opening, f"a width in (0, {h.width:g}) (below the channel width)")
+    if h.width < MIN_WIDTH_DIAMETERS * d_max:
+        raise ConfigError("hopper.width", h.width, f"at least {MIN_WIDTH_DIAMETERS:g} largest diameters "
+                          f"({MIN_WIDTH_DIAMETERS * d_max:g}), so that an analysis region fits 2 d from each wall")
     hf = funnel_height(h.width, h.opening, h.funnel_angle)
     provisional = hopper_geometry(h.width, h.opening, h.funnel_angle, top=1e9)
     try:
@@ -98,13 +105,19 @@ def _hopper(config: SimulationConfig, diameter: np.ndarray):
     except ValueError as exc:
         raise ConfigError("hopper.initial_packing", h.initial_packing, f"a packing the hopper can hold ({exc})") from None
     fill_top = float(np.max(pos[:, 1]))
-    top = fill_top + h.insert_height + 4.0 * d_max
+    # grid top: room for the insertion line above the fill, rounded up to a multiple of 4 d_max so
+    # that nearby openings give the same grid (and reuse compiled kernels, simulation._engine_for);
+    # cells of the top row extend upward without bound, and the channel walls are whole lines
+    step = 4.0 * d_max
+    top = step * math.ceil((fill_top + h.insert_height + 4.0 * d_max) / step)
     geometry = hopper_geometry(h.width, h.opening, h.funnel_angle, top=top)
     vel = np.zeros_like(pos)
     # default analysis region (MODEL.md): ~2 d from the walls, above the funnel, below the surface
+    # of the settled pile (denser than the loose initial fill), see settled_surface
     x_margin = 2.0 * d_max
     y0 = hf + 2.0 * d_max
-    y1 = max(y0 + 2.0 * d_max, fill_top - 4.0 * d_max)
+    surface = min(fill_top, settled_surface(config, diameter))
+    y1 = max(y0 + 2.0 * d_max, surface - 4.0 * d_max)
     region = (-0.5 * h.width + x_margin, 0.5 * h.width - x_margin, y0, y1)
     return geometry, pos, vel, region
 
@@ -115,6 +128,23 @@ def total_energy(scene: Scene, pos: np.ndarray, vel: np.ndarray, present: np.nda
     kinetic = float(np.sum(0.5 * m * np.einsum("ij,ij->i", vel, vel)))
     potential = float(np.sum(m * gravity * np.where(present != 0, pos[:, 1], 0.0)))
     return kinetic, potential
+
+
+#: Packing fraction of the flowing pile used to place the default analysis region (*assumed*;
+#: the run's flow-based region replaces it, see hopperhet.simulation.write_flow_analysis).
+SETTLED_PACKING = 0.8
+
+
+def settled_surface(config: SimulationConfig, diameter: np.ndarray, packing: float = SETTLED_PACKING) -> float:
+    """Height of the free surface when the disks fill the funnel and channel at ``packing``."""
+    h = config.hopper
+    hf = funnel_height(h.width, h.opening, h.funnel_angle)
+    need = float(np.sum(np.pi * np.asarray(diameter) ** 2 / 4.0)) / packing
+    funnel_area = 0.5 * (h.width + h.opening) * hf
+    if need <= funnel_area:  # the pile ends inside the funnel: width grows linearly with height
+        slope = 2.0 / math.tan(math.radians(h.funnel_angle))
+        return (-h.opening + math.sqrt(h.opening ** 2 + 2.0 * slope * need)) / slope
+    return hf + (need - funnel_area) / h.width
 
 
 def funnel_top(config: SimulationConfig) -> float:

@@ -39,6 +39,13 @@ HISTORY = ("time", "exited", "reflected", "inserted", "queue", "kinetic", "poten
            "overlap", "vy_region")
 
 
+#: Height of the band over which the re-insertion line is drawn, in largest diameters (*assumed*;
+#: see Simulation.insertion_surface).
+INSERT_BAND = 4.0
+#: Counter-based stream of the re-insertion line's height (hopperhet.rng uses 1-5 of its 8).
+STREAM_INSERT_LINE = 6
+
+
 class ClogError(RuntimeError):
     """The hopper stopped flowing: no disk left for ``hopper.clog_time``."""
 
@@ -94,14 +101,13 @@ class Simulation:
     """One scene's engine plus the bookkeeping of the run protocol (no file I/O)."""
 
     def __init__(self, config: SimulationConfig, *, threads: int | None = None, general: bool = False):
-        from hopperhet.engine.engine import EventEngine
         from hopperhet.runtime import ensure_taichi
         from hopperhet.scenes import build_scene
 
         self.config = config
         self.threads = ensure_taichi(threads)
         self.scene = build_scene(config, general=general)
-        self.engine = EventEngine(self.scene.spec)
+        self.engine = _engine_for(self, self.scene.spec)
         self.k = 0
         self.deepest = -math.inf
 
@@ -116,6 +122,44 @@ class Simulation:
     def restore(self, state: dict, k: int) -> None:
         self.engine.set_state(state)
         self.k = int(k)
+
+    def prepare(self, k: int) -> None:
+        """Rebuild the engine's cells, queue, predictions and calendar at synchronisation k."""
+        self.engine.prepare(self.config.run.sync_time(k))
+
+    def insertion_surface(self, t: float) -> float | None:
+        """The surface the engine re-inserts above (at + insert_height) from synchronisation
+        time t on; called by the engine's ``prepare`` right before it retries its queue.
+
+        Stop-gap for two engine issues (reported; drop once ``EventEngine.prepare`` takes the
+        surface from its caller and ``try_insert`` spreads its tries over a band):
+
+        * the engine takes the free surface to be the highest present centre, which includes
+          disks re-inserted moments ago and still falling: the insertion line then climbed
+          by about insert_height per synchronisation with a re-insertion, without bound;
+          here it is :func:`hopperhet.flow.free_surface`, the top of the dense pile;
+        * disks re-inserted at rest on one line block it for ~sqrt(2 d / g) ~ 1.5 time units,
+          which caps the re-insertion rate near W / (1.5 d) ~ 15 disks per time unit for
+          W = 25, below the outflow of the faster flows (v_f = 2.05 needs ~30), so the
+          queue grew.  The line is therefore drawn at every synchronisation k uniformly in
+          [surface + insert_height, surface + insert_height + INSERT_BAND d_max] (*assumed*)
+          from the counter-based generator keyed by (seed, STREAM_INSERT_LINE, k).
+
+        Both are pure functions of the synchronised state and k, so a resumed run places the
+        line exactly as an uninterrupted one does.  None: leave the engine's value.
+        """
+        if self.config.scene != "hopper":
+            return None
+        from hopperhet import rng
+        from hopperhet.flow import free_surface
+
+        e, g = self.engine, self.scene.geometry
+        y = free_surface(e.pos.to_numpy(), e.present.to_numpy() != 0, self.scene.diameter, g.lo[0], g.hi[0])
+        if not math.isfinite(y):
+            return None
+        k = int(round(t / self.config.run.dt_snap))
+        u = float(rng.uniform(self.config.run.seed, STREAM_INSERT_LINE, np.array([k]))[0])
+        return y + u * INSERT_BAND * float(np.max(self.scene.diameter))
 
     def advance(self, k: int, on_batch: Callable[[int], None] | None = None) -> dict:
         """Run every event before t_k and synchronise there; returns the scan."""
@@ -148,6 +192,112 @@ class Simulation:
                 "counts": e.counts.to_numpy(), "queue": int(e.q_len[None])}
 
 
+# --------------------------------------------------------------------------- compiled engines
+#: EngineSpec fields that the engine only loads into fields (``EventEngine._load_constants``);
+#: every other field, the disk count, the largest radius and the grid extent are baked into
+#: the compiled kernels and make up the compile key.
+_RUNTIME_SPEC_FIELDS = frozenset({"geometry", "radius", "mass", "seed", "gravity", "mu", "mu_wall",
+                                  "wall_normal_restitution", "v_cut", "v_min_wall", "p_reflect", "insert_height"})
+_ENGINE_POOL: dict = {}  # compile key -> (EventEngine, weakref to the Simulation that uses it)
+_POOL_RUNTIME: list = [None]
+
+
+def _compile_key(spec):
+    import dataclasses
+
+    from hopperhet.runtime import taichi_threads
+
+    g = spec.geometry
+    parts = [spec.features, len(spec.radius), float(np.max(spec.radius)), tuple(g.lo), tuple(g.hi), taichi_threads()]
+    for f in dataclasses.fields(spec):
+        if f.name not in _RUNTIME_SPEC_FIELDS:
+            parts.append((f.name, getattr(spec, f.name)))
+    key = tuple(parts)
+    try:
+        hash(key)
+    except TypeError:
+        return None
+    return key
+
+
+def _engine_for(owner: "Simulation", spec):
+    """An engine for ``spec``: a compiled one whose previous Simulation is gone and whose
+    compile key matches, re-bound to ``spec`` (Taichi compiles an engine's kernels anew for
+    every instance, tens of seconds each), else a new one; its ``prepare`` asks ``owner``
+    for the insertion surface (see :func:`_run_engine_class`).
+
+    Re-binding loads the spec's constants; the state comes from ``load``/``set_state`` as
+    for a new engine, so results are bitwise those of a fresh engine (tests/test_hopper.py
+    compares a rerun on a re-bound engine with the first run).  The pool is emptied when the
+    Taichi runtime changes (a new thread count resets it).
+    """
+    import weakref
+
+    import taichi as ti
+
+    from hopperhet.runtime import taichi_threads
+
+    runtime = (taichi_threads(), id(ti.lang.impl.get_runtime().prog))
+    if _POOL_RUNTIME[0] != runtime:
+        _ENGINE_POOL.clear()
+        _POOL_RUNTIME[0] = runtime
+    key = _compile_key(spec)
+    held = _ENGINE_POOL.get(key) if key is not None else None
+    if held is not None and held[1]() is None and hasattr(held[0], "_load_constants"):
+        engine = held[0]
+        engine.spec = spec
+        engine._load_constants()
+    else:
+        engine = _run_engine_class()(spec)
+    engine.surface_source = weakref.WeakMethod(owner.insertion_surface)
+    if key is not None:
+        _ENGINE_POOL[key] = (engine, weakref.ref(owner))
+    return engine
+
+
+_RUN_ENGINE: list = [None]
+
+
+def _run_engine_class():
+    """EventEngine whose ``prepare`` sets the insertion surface from its Simulation right
+    before the queue is retried (Simulation.insertion_surface explains why).
+
+    The base ``prepare`` runs unchanged; only its call of the ``_prepare_cells`` kernel (cells
+    rebuilt, then the queue retried) is preceded by writing the surface.  If the engine stops
+    making that call, RuntimeError says so instead of silently using its own surface.
+    """
+    if _RUN_ENGINE[0] is None:
+        from hopperhet.engine.engine import EventEngine
+
+        class RunEngine(EventEngine):
+            surface_source = None
+
+            def prepare(self, t: float) -> None:
+                source = self.surface_source() if self.surface_source is not None else None
+                if source is None:
+                    return super().prepare(t)
+                kernel, called = self._prepare_cells, []
+
+                def surface_then_cells(tt):
+                    called.append(tt)
+                    y = source(tt)
+                    if y is not None:
+                        self.par[self.SURFACE] = y
+                    kernel(tt)
+
+                self._prepare_cells = surface_then_cells
+                try:
+                    super().prepare(t)
+                finally:
+                    self._prepare_cells = kernel
+                if not called:
+                    raise RuntimeError("EventEngine.prepare no longer calls _prepare_cells: update "
+                                       "hopperhet.simulation._run_engine_class")
+
+        _RUN_ENGINE[0] = RunEngine
+    return _RUN_ENGINE[0]
+
+
 # --------------------------------------------------------------------------- run files
 def _create_file(path, sim: Simulation, overwrite: bool, command_line):
     from hopperhet.io.h5md import TrajectoryFile
@@ -162,7 +312,9 @@ def _create_file(path, sim: Simulation, overwrite: bool, command_line):
         box_lo=g.lo, box_hi=g.hi, config_toml=cfg.to_toml(), provenance=prov,
         disk_observables=DISK_OBSERVABLES, scene_observables=SCENE_OBSERVABLES, overwrite=overwrite)
     if sim.scene.analysis_region is not None:
-        f.write_parameter_array("analysis_region", np.asarray(sim.scene.analysis_region, dtype=np.float64))
+        region = np.asarray(sim.scene.analysis_region, dtype=np.float64)
+        f.write_parameter_array("analysis_region", region)
+        f.write_parameter_array("analysis_region_geometry", region)
     return f, prov
 
 
@@ -262,10 +414,11 @@ def _drive(sim: Simulation, runner: _Runner, k_first: int) -> RunSummary:
         for k in range(k_first, n_sync + 1):
             info = sim.advance(k, runner.on_batch) if k > 0 else sim.engine.synchronise(0.0)
             runner.sync(k, info, final=(k == n_sync))
-            sim.engine.prepare(cfg.run.sync_time(k))
-    except ClogError:
+            sim.prepare(k)
+    except ClogError as exc:
         clogged = True
         runner.checkpoint(sim.k)
+        runner.file.set_text("clogged", str(exc))
         raise
     finally:
         from hopperhet.io.provenance import finish_provenance
@@ -293,7 +446,9 @@ def run_simulation(config: SimulationConfig, output, *, overwrite: bool = False,
     sim.start()
     f, prov = _create_file(output, sim, overwrite, command_line)
     with f:
-        return _drive(sim, _Runner(sim, f, prov, progress), 0)
+        summary = _drive(sim, _Runner(sim, f, prov, progress), 0)
+        _finish_flow(f, config, sim.scene.diameter, summary)
+        return summary
 
 
 def read_config(path) -> SimulationConfig:
@@ -335,7 +490,9 @@ def resume_simulation(output, *, extend_to: float | None = None, threads: int | 
         prov = json.loads(f.get_text("provenance_json"))
         prov.setdefault("resumed", []).append({"from_time": config.run.sync_time(k), "command_line": command_line})
         runner = _Runner(sim, f, prov, progress, history)
-        return _drive(sim, runner, k + 1)
+        summary = _drive(sim, runner, k + 1)
+        _finish_flow(f, config, sim.scene.diameter, summary)
+        return summary
 
 
 def is_complete(path) -> bool:
@@ -349,3 +506,136 @@ def is_complete(path) -> bool:
         return int(attrs["k"]) >= config.run.n_sync
     except Exception:  # noqa: BLE001 - any unreadable file is incomplete
         return False
+
+
+# --------------------------------------------------------------------------- flow analysis
+#: Fewest recorded frames for which the flow-based analysis region replaces the geometric one.
+FLOW_MIN_FRAMES = 20
+#: Cell side of the time-averaged flow fields (d_s).
+FLOW_CELL = 1.0
+#: Frames read at a time when summing the fields.
+FLOW_CHUNK = 256
+
+
+def _finish_flow(f, config: SimulationConfig, diameter: np.ndarray, summary: RunSummary) -> None:
+    if config.scene != "hopper":
+        return
+    summary.extra["flow"] = _jsonable(write_flow_analysis(f, config, diameter))
+
+
+def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> dict:
+    """Measure the flow of a finished hopper run and store it in its run file ``f`` (a TrajectoryFile).
+
+    Writes to /parameters: ``flow_x_edges`` [nx+1], ``flow_y_edges`` [ny+1], ``flow_vx``,
+    ``flow_vy``, ``flow_v_rms``, ``flow_phi``, ``flow_samples`` [ny, nx] (time averages over
+    the steady recorded frames, :mod:`hopperhet.flow`), ``flow_vf`` [F, 2] (v_f(t) in the
+    analysis region at every recorded frame, NaN where empty) and the JSON attribute
+    ``flow_analysis_json`` (the steady-state onset, region estimate, v_f and Q with their
+    block errors).  ``analysis_region`` is replaced by the flow-based region when at least
+    :data:`FLOW_MIN_FRAMES` steady frames exist and the region search succeeds; the
+    geometric one stays in ``analysis_region_geometry``.  Returns the JSON dict.
+    """
+    from hopperhet import flow
+    from hopperhet.geometry import hopper_geometry
+    from hopperhet.scenes import funnel_top
+
+    h5 = f._h5
+    par = h5["parameters"]
+    h = config.hopper
+    hist = {k: np.asarray(par[f"history_{k}"][()]) for k in ("time", "exited", "vy_region")}
+    out: dict = {"cell": FLOW_CELL, "discard_time": config.run.discard_time}
+    try:
+        onset = flow.steady_onset(hist["time"], hist["exited"], hist["vy_region"])
+        out["steady_onset"] = onset.to_dict()
+        t_onset = onset.onset
+    except ValueError as exc:
+        out["steady_onset"] = {"error": str(exc)}
+        t_onset = 0.0
+    times = np.asarray(h5["particles/disks/position/time"][: f.n_frames])
+    t_start = max(config.run.discard_time, t_onset)
+    if len(times) and t_start > times[-1] - 0.5 * (times[-1] - times[0]):
+        out["warning"] = (f"the filling transient (onset t = {t_onset:g}) covers more than half of the record; "
+                          "the recorded frames are used from the start")
+        t_start = float(times[0]) if len(times) else t_start
+    first = int(np.searchsorted(times, t_start - 1e-9))
+    out["t_start"] = float(times[first]) if first < len(times) else math.nan
+    out["frames_used"] = int(len(times) - first)
+    geometric = tuple(float(v) for v in par["analysis_region_geometry"][()]) \
+        if "analysis_region_geometry" in par else tuple(float(v) for v in par["analysis_region"][()])
+    hi = np.asarray(h5["particles/disks/box/hi"][()])
+    grid = flow.Grid.uniform(-0.5 * h.width, 0.5 * h.width, 0.0, float(hi[1]), FLOW_CELL)
+    geo = hopper_geometry(h.width, h.opening, h.funnel_angle, top=float(hi[1]))
+    sums = None
+    for a in range(first, len(times), FLOW_CHUNK):
+        pos, vel, present = _frames(h5, a, min(a + FLOW_CHUNK, len(times)))
+        part = flow.accumulate_fields(grid, pos, vel, diameter, present)
+        sums = part if sums is None else sums + part
+    region, source = geometric, "geometry"
+    if sums is not None:
+        fields = sums.fields(flow.open_fraction(grid, geo.inside))
+        for name in ("vx", "vy", "v_rms", "phi", "samples"):
+            f.write_parameter_array(f"flow_{name}", getattr(fields, name))
+        f.write_parameter_array("flow_x_edges", grid.x_edges)
+        f.write_parameter_array("flow_y_edges", grid.y_edges)
+        if out["frames_used"] >= FLOW_MIN_FRAMES:
+            try:
+                est = flow.find_analysis_region(fields, width=h.width, funnel_top=funnel_top(config),
+                                                diameter=float(np.mean(diameter)))
+                region, source = est.region, "flow"
+                out["region_estimate"] = est.to_dict()
+            except ValueError as exc:
+                out["region_error"] = str(exc)
+        else:
+            out["region_error"] = f"{out['frames_used']} steady frames (fewer than {FLOW_MIN_FRAMES})"
+    out["region"], out["region_source"] = list(region), source
+    out["region_geometry"] = list(geometric)
+    f.write_parameter_array("analysis_region", np.asarray(region, dtype=np.float64))
+    vf = np.full((len(times), 2), np.nan)
+    for a in range(0, len(times), FLOW_CHUNK):
+        b = min(a + FLOW_CHUNK, len(times))
+        pos, vel, present = _frames(h5, a, b)
+        vf[a:b] = flow.region_velocity(pos, vel, present, region)[0]
+    f.write_parameter_array("flow_vf", vf)
+    steady_vy = vf[first:, 1]
+    steady_vy = steady_vy[np.isfinite(steady_vy)]
+    mean_vy, err_vy = flow.block_mean(steady_vy)
+    out["v_f"], out["v_f_err"], out["v_y"] = abs(mean_vy), err_vy, mean_vy
+    try:
+        q, q_err = flow.discharge_rate(hist["time"], hist["exited"], t_start, float(hist["time"][-1]))
+    except ValueError:
+        q, q_err = math.nan, math.nan
+    out["Q"], out["Q_err"] = q, q_err
+    f.set_text("flow_analysis_json", json.dumps(_jsonable(out)))
+    return out
+
+
+def _frames(h5, a: int, b: int):
+    pos = np.asarray(h5["particles/disks/position/value"][a:b])
+    vel = np.asarray(h5["particles/disks/velocity/value"][a:b])
+    present = np.asarray(h5["observables/disks/present/value"][a:b]) != 0
+    return pos, vel, present
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def analyze_flow(path) -> dict:
+    """(Re)compute the flow analysis of the hopper run file ``path`` in place (see
+    :func:`write_flow_analysis`), e.g. for a file whose run was killed after its last frame."""
+    from hopperhet.io.h5md import TrajectoryFile
+
+    config = read_config(path)
+    if config.scene != "hopper":
+        raise ConfigError("scene", config.scene, "a hopper run file (the flow analysis is for the hopper)")
+    with TrajectoryFile.open_append(path) as f:
+        diameter = np.asarray(f._h5["particles/disks/diameter"][()], dtype=np.float64)
+        return write_flow_analysis(f, config, diameter)

@@ -1,0 +1,132 @@
+"""The calibration: the Beverloo fit, the shipped table and its interpolation, the calibrate CLI.
+
+The CLI test replaces the simulation by a fake runner that writes the two things
+:func:`hopperhet.calibration.measure_run` reads from a run file (the configuration and the
+stored flow analysis), from a planted Beverloo law, so it runs in a second.
+"""
+import json
+import math
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hopperhet import calibration as cal
+from hopperhet.cli.app import app
+from hopperhet.config import ConfigError
+
+D_MEAN = 1.1
+
+
+@pytest.mark.parametrize("C,k", [(0.7, 1.4), (2.0, 0.5), (0.3, 2.5)])
+def test_beverloo_fit_recovers_c_and_k_from_exact_data(C, k):
+    D = np.array([5.0, 7.0, 9.0, 12.0, 15.0])
+    fit = cal.beverloo_fit(D, cal.beverloo(D, C, k, D_MEAN), d=D_MEAN)
+    assert fit.C == pytest.approx(C, rel=1e-8) and fit.k == pytest.approx(k, rel=1e-8, abs=1e-8)
+    assert fit.n_points == 5 and fit.d == D_MEAN
+    assert fit.opening(float(cal.beverloo(10.0, C, k, D_MEAN))) == pytest.approx(10.0, rel=1e-8)
+
+
+def test_beverloo_fit_of_noisy_data_is_within_its_errors():
+    rng = np.random.default_rng(7)
+    D = np.linspace(6.0, 16.0, 8)
+    C, k = 0.65, 1.5
+    hits = 0
+    for _ in range(20):
+        q = cal.beverloo(D, C, k, D_MEAN)
+        err = 0.03 * q
+        fit = cal.beverloo_fit(D, q + err * rng.normal(size=len(D)), err, d=D_MEAN)
+        hits += abs(fit.k - k) <= 2 * fit.k_err and abs(fit.C - C) <= 2 * fit.C_err
+        assert math.isfinite(fit.chi2_reduced)
+    assert hits >= 16  # ~95% of the fits fall within 2 sigma
+
+
+def test_beverloo_fit_refuses_bad_input():
+    with pytest.raises(ValueError):
+        cal.beverloo_fit([5.0], [1.0])
+    with pytest.raises(ValueError):
+        cal.beverloo_fit([5.0, 6.0, 7.0], [1.0, -2.0, 3.0])
+
+
+def _table(points):
+    return {"entries": [{"opening": D, "v_f": v} for D, v in points]}
+
+
+def test_opening_for_vf_interpolates_and_refuses_out_of_range():
+    table = _table([(6.0, 0.4), (9.0, 1.0), (15.0, 2.2), (9.0, 1.2)])  # two seeds at D = 9 are averaged
+    assert cal.opening_for_vf(0.4, table) == 6.0
+    assert cal.opening_for_vf(1.1, table) == pytest.approx(9.0)
+    assert cal.opening_for_vf(0.75, table) == pytest.approx(6.0 + 3.0 * 0.35 / 0.7)
+    for bad in (0.39, 2.3, float("nan")):
+        with pytest.raises(ConfigError) as info:
+            cal.opening_for_vf(bad, table)
+        assert info.value.parameter == "--vf"
+    with pytest.raises(ConfigError, match="no table"):
+        cal.opening_for_vf(1.0, {"entries": []})
+
+
+def test_predict_opening_inverts_a_planted_law():
+    pts = [cal.CalibrationPoint(D, float(cal.beverloo(D, 0.05, 1.5, D_MEAN)), 0.01, 1, 150.0, 50.0, 1000, 1.0, 0.1)
+           for D in (6.0, 9.0, 12.0, 15.0)]
+    target = float(cal.beverloo(10.5, 0.05, 1.5, D_MEAN))
+    assert cal.predict_opening(pts, target, d=D_MEAN) == pytest.approx(10.5, rel=1e-6)
+    assert cal.predict_opening(pts[:2], 0.5 * (pts[0].v_f + pts[1].v_f), d=D_MEAN) == pytest.approx(7.5)
+    with pytest.raises(ValueError):
+        cal.predict_opening(pts[:1], 1.0)
+
+
+# --------------------------------------------------------------------------- the CLI with a fake runner
+C_Q, K, PHI_W = 0.65, 1.5, 0.8 * 25.0 / (math.pi * (1.0 + 1.44) / 8.0)
+
+
+def _fake_runner(config, path):
+    """Write the parts of a run file that measure_run reads, from a planted Beverloo law."""
+    D = config.hopper.opening
+    q = float(cal.beverloo(D, C_Q, K, D_MEAN))
+    flow = {"v_f": q / PHI_W, "v_f_err": 0.01 * q / PHI_W, "Q": q, "Q_err": 0.02 * q, "region": [-8, 8, 12, 40],
+            "region_source": "flow", "t_start": config.run.discard_time, "steady_onset": {"onset": 8.0}}
+    with h5py.File(path, "w") as h5:
+        p = h5.create_group("parameters")
+        p.attrs["config_toml"] = config.to_toml()
+        p.attrs["flow_analysis_json"] = json.dumps(flow)
+    _fake_runner.calls.append(D)
+    return "ran"
+
+
+def test_calibrate_cli_writes_its_table_and_plot(tmp_path, monkeypatch):
+    _fake_runner.calls = []
+    monkeypatch.setattr(cal, "run_or_reuse", lambda cfg, path, threads=None: _fake_runner(cfg, path))
+    out = tmp_path / "cal"
+    result = CliRunner().invoke(app, ["calibrate", "--vf", "0.45,1.13", "--vf", "2.05", "--openings", "6 10 14",
+                                      "--time", "30", "--seeds", "1", "-o", str(out), "--set", "particles.n=200"])
+    assert result.exit_code == 0, result.output
+    assert len(_fake_runner.calls) == 6  # 3 starting openings, then one run per target
+    table = json.loads((out / "calibration.json").read_text())
+    assert (out / "calibration.png").stat().st_size > 10_000
+    v = [e["v_f"] for e in table["entries"]]
+    assert v == sorted(v) and len(v) == 6
+    for e in table["entries"]:
+        assert set(cal.TABLE_FIELDS) <= set(e) and e["total_time"] == 30.0 and e["discard_time"] == 10.0
+        assert e["n"] == 200 and e["seed"] == 1
+    assert table["beverloo_Q"]["k"] == pytest.approx(K, rel=1e-6)
+    assert table["beverloo_Q"]["C"] == pytest.approx(C_Q, rel=1e-6)
+    for t in table["targets"]:  # the planted law is exact, so each target run hits its v_f
+        assert any(abs(e["v_f"] - t["v_f"]) < 1e-3 * t["v_f"] for e in table["entries"])
+    assert cal.opening_for_vf(1.13, table) == pytest.approx([t for t in table["targets"] if t["v_f"] == 1.13][0]
+                                                            ["opening"], rel=1e-3)
+    assert "k = 1.5" in result.output
+
+
+@pytest.mark.parametrize("args,name", [
+    (["--vf", "fast"], "--vf"),
+    (["--openings", "8"], "--openings"),  # one opening cannot start a refinement
+    (["--time", "0"], "--time"),
+    (["--discard", "40", "--time", "30"], "--discard"),
+    (["--set", "scene=box"], "scene"),
+    (["--set", "hopper.opening=40"], "hopper.opening"),
+])
+def test_calibrate_cli_rejects_bad_options_with_exit_2(tmp_path, args, name):
+    result = CliRunner().invoke(app, ["calibrate", "-o", str(tmp_path / "c"), *args])
+    assert result.exit_code == 2, result.output
+    assert name in result.output
