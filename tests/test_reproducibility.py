@@ -12,6 +12,7 @@ clean-up, no file close) at a reproducible point, with no race against the run f
 import os
 import signal
 import subprocess
+import tempfile
 import sys
 import textwrap
 
@@ -46,6 +47,10 @@ def simulate(*args):
 def _child_env():
     """One thread unless --threads says otherwise (the kernel cache is keyed on the thread count)."""
     return dict(os.environ, HOPPERHET_THREADS="1", HDF5_USE_FILE_LOCKING="FALSE")
+
+
+#: children run outside the work tree, so 'python -c' imports the installed package, not the source folder
+_OUTSIDE = tempfile.gettempdir()
 
 
 def _cli_command(*args):
@@ -114,7 +119,7 @@ def test_different_seeds_give_different_files(tmp_path):
 # --------------------------------------------------------------------------- threads
 def test_one_and_two_threads_give_identical_files(tmp_path):
     procs = {n: subprocess.Popen(_cli_command("-o", tmp_path / f"t{n}.h5", *_sets(BOX), "--threads", n, "--quiet"),
-                                 env=_child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                                 env=_child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=_OUTSIDE)
              for n in (1, 2)}
     for n, p in procs.items():
         try:
@@ -155,13 +160,14 @@ KILLER = textwrap.dedent("""
 def _killed_run(tmp_path, overrides, path, kill_at):
     script = tmp_path / "killer.py"
     script.write_text(KILLER)
-    p = subprocess.run([sys.executable, str(script), str(path), repr(kill_at), *overrides], env=_child_env(),
+    p = subprocess.run([sys.executable, str(script), str(path), repr(kill_at), *overrides], env=_child_env(), cwd=_OUTSIDE,
                        capture_output=True, timeout=CHILD_TIMEOUT_S)
     assert p.returncode == -signal.SIGKILL, p.stderr.decode()
 
 
 def _cli_child(*args):
-    p = subprocess.run(_cli_command(*args), env=_child_env(), capture_output=True, timeout=CHILD_TIMEOUT_S)
+    p = subprocess.run(_cli_command(*args), env=_child_env(), capture_output=True, timeout=CHILD_TIMEOUT_S,
+                       cwd=_OUTSIDE)
     assert p.returncode == 0, p.stderr.decode()[-3000:]
     return p
 
