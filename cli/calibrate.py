@@ -80,9 +80,14 @@ def calibrate(
     except EngineError as exc:
         err(f"Error: {exc}\nDisks involved: {exc.dump}")
         raise typer.Exit(1) from None
+    import json
+
+    table = json.loads(Path(result.table_path).read_text())
     lines = [f"wrote {result.table_path}" + (f" and {result.plot_path}" if result.plot_path else "")]
-    for t, D in result.openings.items():
-        lines.append(f"  v_f = {t:g}: D = {'n/a' if D is None else f'{D:.3f}'}")
+    fmt = lambda D: "n/a" if D is None else f"{D:.3f}"  # noqa: E731
+    for t in table["targets"]:
+        lines.append(f"  v_f = {t['v_f']:g}: D = {fmt(t['opening'])} (interpolated in the runs; Beverloo-form fit "
+                     f"{fmt(t['opening_fit'])})")
     if result.fit_Q is not None:
         f = result.fit_Q
         lines.append(f"  Beverloo Q = C (D - k d)^(3/2): C = {f.C:.4g} +- {f.C_err:.2g}, k = {f.k:.3g} +- {f.k_err:.2g} "

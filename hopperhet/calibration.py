@@ -414,14 +414,23 @@ def write_table(path, result: CalibrationResult, *, base: SimulationConfig, seed
         "entries": [_clean(p.entry() | {"region": p.extra.get("region"), "region_source": p.extra.get("region_source"),
                                         "steady_onset": p.extra.get("steady_onset")}) for p in flowing],
         "clogged": [_clean(c) for c in clogged],
-        "targets": [{"v_f": t, "opening": (None if result.openings.get(t) is None else float(result.openings[t]))}
-                    for t in result.targets],
+        "targets": [_target(t, result.openings.get(t), flowing) for t in result.targets],
         "beverloo_Q": None if result.fit_Q is None else _clean(result.fit_Q.to_dict()),
         "beverloo_vf": None if result.fit_vf is None else _clean(result.fit_vf.to_dict()),
     }
     path = Path(path)
     path.write_text(json.dumps(table, indent=2) + "\n")
     return path
+
+
+def _target(vf: float, fitted, flowing) -> dict:
+    """A target's opening: interpolated in the entries (what :func:`opening_for_vf` returns) and
+    from the Beverloo-form fit of v_f(D) over every run (None where unavailable)."""
+    try:
+        interpolated = opening_for_vf(vf, {"entries": [p.entry() for p in flowing]})
+    except ConfigError:
+        interpolated = None
+    return {"v_f": vf, "opening": interpolated, "opening_fit": None if fitted is None else float(fitted)}
 
 
 def _clean(d: dict) -> dict:

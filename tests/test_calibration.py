@@ -66,6 +66,26 @@ def test_opening_for_vf_interpolates_and_refuses_out_of_range():
         cal.opening_for_vf(1.0, {"entries": []})
 
 
+def test_shipped_table_covers_the_paper_velocities():
+    table = cal.load_table()
+    entries = table["entries"]
+    assert len(entries) >= 5
+    for e in entries:
+        assert set(cal.TABLE_FIELDS) <= set(e)
+        assert e["n"] == 1000 and e["v_f_err"] > 0 and e["Q"] > 0
+    assert "T=150" in table["note"] or 150.0 in table["made_with"]["total_time"]
+    openings = []
+    for vf in (0.45, 1.13, 2.05):
+        D = cal.opening_for_vf(vf)
+        assert 3.0 < D < 25.0
+        openings.append(D)
+    assert openings == sorted(openings)  # a faster flow needs a wider opening
+    v = [e["v_f"] for e in sorted(entries, key=lambda e: e["v_f"])]
+    assert sum(0.45 < x < 2.05 for x in v) >= 2  # values in between
+    with pytest.raises(ConfigError):
+        cal.opening_for_vf(max(v) * 1.5)
+
+
 def test_predict_opening_inverts_a_planted_law():
     pts = [cal.CalibrationPoint(D, float(cal.beverloo(D, 0.05, 1.5, D_MEAN)), 0.01, 1, 150.0, 50.0, 1000, 1.0, 0.1)
            for D in (6.0, 9.0, 12.0, 15.0)]

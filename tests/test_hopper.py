@@ -218,6 +218,29 @@ def test_narrow_opening_clogs_and_is_reported_promptly(tmp_path):
     assert wall < 300
 
 
+@pytest.mark.long
+def test_jam_over_a_settled_pile_is_declared_after_clog_time(tmp_path):
+    """D = 2.2: a few disks leave, an arch forms near t = 2.5 and the pile settles; its event
+    rate climbs past 1e7 per time unit (300 disks), yet the clog comes clog_time after the
+    last exit (about 80 s wall on a shared 2-core machine, kernel compile included)."""
+    path = tmp_path / "jam.h5"
+    cfg = SimulationConfig().with_overrides([*SMALL, "hopper.opening=2.2", "hopper.clog_time=6",
+                                             "run.total_time=100", "run.discard_time=0"])
+    t0 = time.perf_counter()
+    with pytest.raises(ClogError) as info:
+        run_simulation(cfg, path)
+    wall = time.perf_counter() - t0
+    with h5py.File(path, "r") as h5:
+        times = h5["particles/disks/position/time"][()]
+        events = h5["observables/events/value"][()]
+    exited = events[:, ev.EXIT]
+    last_exit = times[np.flatnonzero(np.diff(exited))[-1] + 1] if exited[-1] else 0.0
+    assert times[-1] == pytest.approx(last_exit + 6.0, abs=0.11)
+    rate = (events[-1, :ev.OUTLET + 2].sum() - events[-11, :ev.OUTLET + 2].sum()) / (times[-1] - times[-11])
+    print(f"{info.value}; {wall:.1f} s wall; settled-pile event rate {rate:.3g} per time unit")
+    assert rate > 1e6 and wall < 600
+
+
 # --------------------------------------------------------------------------- configuration errors
 @pytest.mark.parametrize("items,param", [
     (["hopper.opening=15"], "hopper.opening"),  # D = W

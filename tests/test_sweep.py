@@ -68,7 +68,7 @@ def test_plan_names_and_configs_from_vf_grid_and_seeds(tmp_path, monkeypatch):
     ({"grid": {"run.seed": [1, 2]}}, "run.seed"),
     ({"grid": {"hopper.opening": [6.0, 30.0]}}, "hopper.opening"),
     ({"vf": [1.0], "grid": {"hopper.opening": [6.0]}}, "--vf"),
-    ({"vf": [1.0]}, "--vf"),  # no calibration table is shipped
+    ({"vf": [9.0]}, "--vf"),  # outside the calibrated range
 ])
 def test_bad_plans_name_the_option(tmp_path, kwargs, parameter):
     with pytest.raises(ConfigError) as info:
@@ -91,7 +91,7 @@ def test_cli_plan_from_options(tmp_path):
 
 
 @pytest.mark.parametrize("args,option", [
-    ([], "--vf"),  # the default v_f need the calibration table, which is not shipped
+    (["--vf", "9"], "--vf"),  # outside the calibrated range
     (["--vf", "0.45", "1.13"], "1.13"),  # several values go comma-separated
     (["--vf", "abc"], "--vf"),
     (["--seeds", "1,x"], "--seeds"),
