@@ -21,6 +21,7 @@ ASSUMED = {
     "particles.mass_exponent": "mass proportional to area, m = d^2 (MODEL.md, assumed)",
     "collisions.wall_normal_restitution": "wall normal restitution 1 (MODEL.md, assumed)",
     "collisions.v_min_wall": "a disk leaves a wall at least at v_min = 1e-6 (resting-contact guard, assumed)",
+    "collisions.v_min_pair": "a colliding pair separates at least at v_min = 1e-6 (sub-ulp contact guard, assumed)",
     "hopper.width": "channel width W = 25 (MODEL.md, assumed)",
     "hopper.funnel_angle": "funnel walls at 45 degrees (MODEL.md, assumed)",
     "hopper.opening": "opening width D, calibrated against v_f (MODEL.md, assumed)",
@@ -120,6 +121,7 @@ class Collisions:
     wall_normal_restitution: float = 1.0
     v_cut: float = 1e-3
     v_min_wall: float = 1e-6
+    v_min_pair: float = 1e-6
 
     def __post_init__(self):
         _coerce_floats(self)
@@ -128,6 +130,7 @@ class Collisions:
         _check_range("collisions.wall_normal_restitution", self.wall_normal_restitution, 0.0, 1.0)
         _check_range("collisions.v_cut", self.v_cut, 0.0, 1e6)
         _check_range("collisions.v_min_wall", self.v_min_wall, 0.0, 1e-2)
+        _check_range("collisions.v_min_pair", self.v_min_pair, 0.0, 1e-2)
 
     @property
     def elastic(self) -> bool:

@@ -197,7 +197,7 @@ class Simulation:
 #: every other field, the disk count, the largest radius and the grid extent are baked into
 #: the compiled kernels and make up the compile key.
 _RUNTIME_SPEC_FIELDS = frozenset({"geometry", "radius", "mass", "seed", "gravity", "mu", "mu_wall",
-                                  "wall_normal_restitution", "v_cut", "v_min_wall", "p_reflect", "insert_height"})
+                                  "wall_normal_restitution", "v_cut", "v_min_wall", "v_min_pair", "p_reflect", "insert_height"})
 _ENGINE_POOL: dict = {}  # compile key -> (EventEngine, weakref to the Simulation that uses it)
 _POOL_RUNTIME: list = [None]
 

@@ -414,11 +414,7 @@ SIZES = [SHORT, pytest.param(FULL, marks=pytest.mark.long)]
 
 
 #: cases the engine does not pass yet, with the reason (strict: a fix makes the test fail until this is removed)
-KNOWN_FAILURES = {
-    "resting_hex_guard": "engine bug: a pair at contact approaching at less than one ulp of its velocities "
-                         "(u ~ 1e-22 against |v| ~ 1e-6) gets a velocity change that rounds to zero, so it "
-                         "collides again at zero time forever (ERR_ZENO); see test_sub_ulp_approach_at_contact",
-}
+KNOWN_FAILURES: dict = {}
 
 
 def _case_params():
@@ -455,12 +451,13 @@ def test_resting_stack_with_guard_stays_put(taichi_runtime):
     assert out.extra["largest_displacement"] < 1e-9  # hovering at most 5e-13 above the floor
 
 
-@pytest.mark.xfail(reason=KNOWN_FAILURES["resting_hex_guard"], strict=True)
 def test_sub_ulp_approach_at_contact(taichi_runtime):
     """The minimal form of the hex pile's trap: two disks overlapping by 2.2e-16 and approaching at
     u = 1.0e-22 (state taken from the pile at t = 2.12e-9).  The elastic update u n is below
     half an ulp of the velocities (ulp(1e-6) = 2.1e-22), the velocities do not change and the
-    pair is predicted to collide again at tau = 0, forever.  Expected: the pair separates."""
+    pair was predicted to collide again at tau = 0, forever.  The pair guard (v_min_pair) makes
+    it separate at 1e-6; with the guard off the trap comes back as a clean ERR_ZENO."""
+    from hopperhet.engine import events as ev
     from hopperhet.geometry import box_geometry
 
     pos = np.array([[0.5, 0.5000000000000008], [1.4999999999999998, 0.5000000000000011]])
@@ -469,3 +466,14 @@ def test_sub_ulp_approach_at_contact(taichi_runtime):
     e.load(pos, vel, 0.0)
     out = drive(e, Outcome("sub_ulp_pair", SHORT, 2, 10_000), budget_s=30.0, t_stop=1.0)
     out.assert_clean()
+    assert out.counts["pair"] >= 1
+    v = e.vel.to_numpy()
+    p = e.pos.to_numpy()
+    n = (p[0] - p[1]) / np.linalg.norm(p[0] - p[1])
+    assert (v[0] - v[1]) @ n >= 1e-6 * (1 - 1e-9)  # the pair separates at v_min_pair
+
+    e = _engine(box_geometry(10.0, 10.0), np.full(2, 0.5), np.ones(2), gravity=0.0, zeno_events=1000,
+                v_min_pair=0.0)
+    e.load(pos, vel, 0.0)
+    off = drive(e, Outcome("sub_ulp_pair_no_guard", SHORT, 2, 10_000), budget_s=30.0, t_stop=1.0)
+    assert off.error_code == ev.ERR_ZENO, off.error

@@ -75,6 +75,7 @@ class EngineSpec:
     wall_normal_restitution: float = 1.0
     v_cut: float = 1e-3
     v_min_wall: float = 1e-6
+    v_min_pair: float = 1e-6
     p_reflect: float = 0.5
     insert_height: float = 2.0
     keep_exit_velocity: bool = False
@@ -156,7 +157,7 @@ class EventEngine:
         self.wall_b = ti.field(i32, nw)
         self.corner_p = ti.Vector.field(2, f64, nc)
         # runtime scalars (kernel-visible numbers are fields, never frozen Python values)
-        self.par = ti.field(f64, 16)
+        self.par = ti.field(f64, 17)
         self.seed = ti.field(ti.u64, ())
         self.clock = ti.field(f64, ())
         self.status = ti.field(i32, 4)  # code, disk i, partner, kind
@@ -171,11 +172,11 @@ class EventEngine:
         self.q_len = ti.field(i32, ())
 
     # indices into self.par
-    G, MU, MU_WALL, E_WALL, V_CUT, P_REFLECT, INSERT_H, LO_X, LO_Y, CELL_W, CELL_H, SURFACE, HALF_OPEN, OUT_Y, HORIZON, V_MIN = range(16)
+    G, MU, MU_WALL, E_WALL, V_CUT, P_REFLECT, INSERT_H, LO_X, LO_Y, CELL_W, CELL_H, SURFACE, HALF_OPEN, OUT_Y, HORIZON, V_MIN, V_MIN_PAIR = range(17)
 
     def _load_constants(self):
         s, g = self.spec, self.spec.geometry
-        par = np.zeros(16)
+        par = np.zeros(17)
         par[self.G] = s.gravity
         par[self.MU] = s.mu
         par[self.MU_WALL] = s.mu_wall
@@ -191,6 +192,7 @@ class EventEngine:
             par[self.OUT_Y] = g.outlet.y
         par[self.HORIZON] = 1e3
         par[self.V_MIN] = s.v_min_wall
+        par[self.V_MIN_PAIR] = s.v_min_pair
         self.par.from_numpy(par)
         self.seed[None] = int(s.seed)
         self.radius.from_numpy(np.asarray(s.radius, dtype=np.float64))
@@ -226,6 +228,7 @@ class EventEngine:
         counts, dissipated, max_overlap, scan, rng_counter = self.counts, self.dissipated, self.max_overlap, self.scan, self.rng_counter
         queue, q_head, q_len = self.queue, self.q_head, self.q_len
         iG, iMU, iMUW, iEW, iVC, iP, iIH = self.G, self.MU, self.MU_WALL, self.E_WALL, self.V_CUT, self.P_REFLECT, self.INSERT_H
+        iVMINP = self.V_MIN_PAIR
         iLX, iLY, iCW, iCH, iSURF, iHO, iOY, iHOR, iVMIN = (self.LO_X, self.LO_Y, self.CELL_W, self.CELL_H, self.SURFACE,
                                                            self.HALF_OPEN, self.OUT_Y, self.HORIZON, self.V_MIN)
 
@@ -494,7 +497,7 @@ class EventEngine:
                             e0 = 0.0
                             if ti.static(INEL):
                                 e0 = kinetic(i) + kinetic(p)
-                            vv = pair_velocities(vel[i], vel[p], mass[i], mass[p], nrm, par[iMU], par[iVC], INEL)
+                            vv = pair_velocities(vel[i], vel[p], mass[i], mass[p], nrm, par[iMU], par[iVC], par[iVMINP], INEL)
                             vel[i] = vec2(vv[0], vv[1])
                             vel[p] = vec2(vv[2], vv[3])
                             if ti.static(INEL):
