@@ -202,7 +202,9 @@ class Run:
     """Run protocol: total time, the discarded transient, the snapshot interval, the seed.
 
     Snapshots are written at t_k = k * dt_snap for t_k >= discard_time (MODEL.md).  Every
-    snapshot time, recorded or not, is a synchronisation and restart point.
+    snapshot time, recorded or not, is a synchronisation point, and the exact restart state is
+    checkpointed every ``checkpoint_interval`` time units (rounded to whole snapshots; any value
+    up to dt_snap checkpoints every synchronisation) and at the end.
     """
 
     total_time: float = 1000.0
@@ -211,6 +213,7 @@ class Run:
     seed: int = 1
     batch_events: int = 200_000
     zeno_events: int = 100_000
+    checkpoint_interval: float = 1.0
 
     def __post_init__(self):
         _coerce_floats(self)
@@ -220,6 +223,12 @@ class Run:
         _check_int("run.seed", self.seed, 0, 2**63 - 1)
         _check_int("run.batch_events", self.batch_events, 1, 2**40)
         _check_int("run.zeno_events", self.zeno_events, 10, 2**40)
+        _check_range("run.checkpoint_interval", self.checkpoint_interval, 0.0, 1e9)
+
+    @property
+    def checkpoint_every(self) -> int:
+        """Synchronisations between checkpoints (>= 1)."""
+        return max(1, int(round(self.checkpoint_interval / self.dt_snap)))
 
     @property
     def n_sync(self) -> int:

@@ -6,7 +6,7 @@ Synchronisation k happens at t_k = k * dt_snap (k = 0 .. n_sync).  At each one:
    between batches through the caller's callback);
 2. every disk is advanced to t_k and the state scanned (NaN, deepest overlap);
 3. if t_k >= discard_time a frame is appended (positions of absent disks are NaN);
-4. the exact state is checkpointed (every ``checkpoint_every`` syncs and at the end);
+4. the exact state is checkpointed (every ``run.checkpoint_interval`` time units and at the end);
 5. cells, the re-insertion queue, predictions and the calendar are rebuilt from the state.
 
 Step 5 is a pure function of the checkpointed state, so ``resume`` continues a killed run
@@ -344,7 +344,7 @@ class _Runner:
         self.last_exited = None
         cfg = sim.config
         self.record_from = cfg.run.first_recorded
-        self.every = max(1, int(round(1.0 / cfg.run.dt_snap)))  # checkpoint about once per time unit
+        self.every = cfg.run.checkpoint_every
         region = sim.scene.analysis_region
         self.region = region
 
@@ -389,13 +389,13 @@ class _Runner:
         arrays, attrs = _checkpoint_arrays(self.sim.engine.get_state())
         attrs["k"] = int(k)
         attrs["deepest"] = float(self.sim.deepest)
+        self.write_history(k)  # first: the checkpoint's flushes make it durable with the checkpoint
         self.file.write_checkpoint(arrays, attrs, self.file.n_frames)
-        self.write_history(k)
 
     def write_history(self, k: int) -> None:
         n = k + 1
         for name in HISTORY:
-            self.file.write_parameter_array(f"history_{name}", np.asarray(self.history[name][:n], dtype=np.float64))
+            self.file.write_parameter_series(f"history_{name}", self.history[name], n)
 
     def _watch_clog(self, t: float, exited: int) -> None:
         if self.last_exited != exited:
@@ -487,6 +487,8 @@ def resume_simulation(output, *, extend_to: float | None = None, threads: int | 
         import h5py  # noqa: F401  (history lives in /parameters)
 
         history = {name: list(np.asarray(f._h5["parameters"][f"history_{name}"][: k + 1])) for name in HISTORY}
+        for name in HISTORY:  # drop what the killed run wrote past its checkpoint
+            f.write_parameter_series(f"history_{name}", history[name], k + 1)
         prov = json.loads(f.get_text("provenance_json"))
         prov.setdefault("resumed", []).append({"from_time": config.run.sync_time(k), "command_line": command_line})
         runner = _Runner(sim, f, prov, progress, history)

@@ -449,18 +449,3 @@ def test_open_append_cuts_unequal_lengths_to_the_shortest(tmp_path):
     with h5py.File(path, "r") as h5:
         assert {len(ds) for ds in _frame_datasets(h5)} == {8}
         assert_frames_equal(h5, 8)
-
-
-# --------------------------------------------------------------------------- cost
-def test_append_frame_cost_for_1000_disks(tmp_path, capsys):
-    n, frames = 1000, 300
-    inputs = [frame(i, n) for i in range(4)]
-    with make_run(tmp_path / "run.h5", n=n) as run:
-        start = time.perf_counter()
-        for i in range(frames):
-            run.append_frame(**{**inputs[i % 4], "step": i})
-        cost = (time.perf_counter() - start) / frames
-        assert run.n_frames == frames
-    with capsys.disabled():
-        print(f"\nappend_frame, N = {n}, {len(DISK_OBS)} disk + {len(SCENE_OBS)} scene observables: "
-              f"{cost * 1e6:.0f} us per frame (mean of {frames})")

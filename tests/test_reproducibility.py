@@ -172,7 +172,11 @@ def _cli_child(*args):
     return p
 
 
-@pytest.mark.parametrize("overrides, kill_at", [(BOX, 1.25), (HOPPER, 2.35)], ids=["box", "hopper"])
+EVERY_SYNC = "run.checkpoint_interval=0"
+
+
+@pytest.mark.parametrize("overrides, kill_at", [(BOX, 1.25), (BOX + [EVERY_SYNC], 1.25), (HOPPER, 2.35)],
+                         ids=["box", "box-checkpoint-every-sync", "hopper"])
 def test_killed_run_resumes_to_the_identical_file(tmp_path, overrides, kill_at):
     """Every step runs in a fresh child process: Taichi's kernel cache is keyed partly on what the
     process allocated before, so fresh processes share cached kernels where this one would not
@@ -185,7 +189,11 @@ def test_killed_run_resumes_to_the_identical_file(tmp_path, overrides, kill_at):
     with h5py.File(tmp_path / "B.h5", "r") as f:  # the killed file opens and holds frames past the checkpoint
         n_killed = len(f["particles/disks/position/time"])
     _, attrs, n_ckpt = _checkpoint(tmp_path / "B.h5")
-    assert 0 < n_ckpt <= n_killed and attrs["k"] < round(kill_at / 0.1)
+    assert 0 < n_ckpt <= n_killed and attrs["k"] * 0.1 <= kill_at
+    if EVERY_SYNC in overrides:  # the last frame written before the kill is a restart point
+        assert n_ckpt == n_killed
+    else:
+        assert n_ckpt < n_killed  # once per time unit: the kill lands past the checkpoint
     _cli_child("-o", tmp_path / "B.h5", "--resume", "--quiet")
     assert is_complete(tmp_path / "B.h5")
     assert_identical(tmp_path / "A.h5", tmp_path / "B.h5")

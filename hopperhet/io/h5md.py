@@ -372,6 +372,28 @@ class TrajectoryFile:
         group.create_dataset(name, data=array)
         self._h5.flush()
 
+    def write_parameter_series(self, name: str, values, n: int) -> None:
+        """Make /parameters/<name> the f64 series ``values[:n]``, appending to a stored prefix.
+
+        An append-only time series (the run history) is kept in a resizable dataset, and only
+        the entries past the stored length are written, so a checkpoint at every
+        synchronisation costs O(1) rather than O(k).  A stored series longer than ``n`` is
+        cut back to ``n`` (a resumed run).  Not flushed: the checkpoint that calls this flushes.
+        """
+        self._require_open()
+        _check_name(name, "parameter")
+        group = self._h5[_PARAMETERS]
+        ds = group.get(name)
+        if ds is not None and (ds.maxshape[0] is not None or ds.dtype != np.float64 or ds.ndim != 1):
+            del group[name]
+            ds = None
+        if ds is None:
+            ds = group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(4096,))
+        old = ds.shape[0]
+        ds.resize((n,))
+        if n > old:
+            ds[old:n] = np.asarray(values[old:n], dtype=np.float64)
+
     # ----------------------------------------------------------------- checkpoints
     def write_checkpoint(self, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, int | float | str],
                          n_frames: int) -> None:
