@@ -8,8 +8,13 @@ and resumes the killed ones.  Interrupted (Ctrl-C, SIGTERM), it stops the runs i
 at their last batch of events, their files intact, and exits 130.
 
 Several values are given to ``--vf``, ``--openings`` and ``--seeds`` comma-separated
-(``--vf 0.45,1.13,2.05``) or by repeating the option (``--seeds 1 --seeds 2``); a TOML list
-in ``--set`` sweeps that parameter (``--set collisions.mu=[0.8,0.9]``).
+(``--vf 0.45,1.13,2.05``), by repeating the option (``--seeds 1 --seeds 2``) or
+space-separated (``--vf 0.45 1.13 2.05``); a TOML list in ``--set`` sweeps that parameter
+(``--set collisions.mu=[0.8,0.9]``).  The command line parser gives an option one value, so
+the space-separated values after the first arrive as positional arguments (``VALUE``),
+which the command has none of otherwise; they go to whichever of ``--vf``, ``--openings`` and
+``--seeds`` is given.  When two or more of those are given, which option such a value
+followed cannot be told, and the command stops (exit 2) asking for commas instead.
 
 Exit codes: 0 every run is complete; 1 a run failed (sweep.json holds its message);
 2 a bad option or configuration value (the message names it).
@@ -28,15 +33,45 @@ def _multi_hint(option: str) -> str:
     return f"give several values comma-separated ({option} 1,2) or repeat the option ({option} 1 {option} 2)"
 
 
+#: The options that take several values.
+MULTI = ("--vf", "--openings", "--seeds")
+
+
+def _spread_extra(extra: List[str], lists: dict) -> None:
+    """Append the positional ``extra`` values (``--vf 0.45 1.13``: 1.13 arrives as one) to the
+    one option of :data:`MULTI` that was given; BadParameter when that option is not unique."""
+    if not extra:
+        return
+    words = " ".join(extra)
+    given = [name for name in MULTI if lists[name]]
+    settings = [w for w in extra if "=" in w]
+    if settings:
+        raise typer.BadParameter(f"unexpected {' '.join(settings)!r}: each --set takes one KEY=VALUE "
+                                 "(--set a=1 --set b=2)", param_hint="'--set'")
+    if not given:
+        raise typer.BadParameter(f"unexpected argument(s) {words!r}: sweep takes options only (the output "
+                                 "folder is -o DIR)", param_hint="'-o' / '--output'")
+    if len(given) > 1:
+        raise typer.BadParameter(f"{words!r}: space-separated values are read only when just one of "
+                                 f"{', '.join(MULTI)} is given (here {' and '.join(given)}, so which option "
+                                 f"they follow is unknown); give several values comma-separated "
+                                 f"({' '.join(f'{o} 1,2' for o in given)}) or repeat the option",
+                                 param_hint=" / ".join(f"'{o}'" for o in given))
+    lists[given[0]].extend(extra)
+
+
 def sweep(
     outdir: Path = typer.Option(..., "-o", "--output", help="Folder for the run files and sweep.json.",
                                 show_default=False),
     vf: List[str] = typer.Option([], "--vf", metavar="VF[,VF...]",
                                  help="Flow velocities v_f; the opening comes from the calibration table "
-                                      "(hopper default: 0.45,1.13,2.05 unless an opening is given)."),
+                                      "(hopper default: 0.45,1.13,2.05 unless an opening is given). Several "
+                                      "values: 0.45,1.13 or --vf 0.45 --vf 1.13, or 0.45 1.13 when --vf is "
+                                      "the only one of --vf, --openings, --seeds given."),
     openings: List[str] = typer.Option([], "--openings", metavar="D[,D...]",
-                                       help="Hopper openings D, instead of --vf."),
-    seeds: List[str] = typer.Option([], "--seeds", metavar="SEED[,SEED...]", help="Seeds (default 1,2,3)."),
+                                       help="Hopper openings D, instead of --vf (several values as for --vf)."),
+    seeds: List[str] = typer.Option([], "--seeds", metavar="SEED[,SEED...]",
+                                    help="Seeds (default 1,2,3; several values as for --vf)."),
     config: Optional[Path] = typer.Option(None, "--config", help="Base TOML configuration file."),
     set_: List[str] = typer.Option([], "--set", metavar="KEY=VALUE",
                                    help="Override a parameter; a TOML list sweeps it (hopper.opening=[6,8])."),
@@ -48,6 +83,9 @@ def sweep(
                                                                  "installed."),
     dry_run: bool = typer.Option(False, "--dry-run", help="Print the plan as JSON and run nothing."),
     quiet: bool = typer.Option(False, "--quiet", help="No progress display."),
+    extra: Optional[List[str]] = typer.Argument(None, metavar="VALUE", show_default=False,
+                                                help="More values of the one option of --vf, --openings, "
+                                                     "--seeds given, space-separated: --vf 0.45 1.13 2.05."),
 ) -> None:
     """Run a sweep of scenes (v_f or opening x seed) in parallel, one Taichi thread per run."""
     from hopperhet.config import ConfigError
@@ -60,6 +98,9 @@ def sweep(
                                  param_hint="'--scheduler'")
     if outdir.exists() and not outdir.is_dir():
         raise typer.BadParameter(f"{outdir} exists and is not a folder", param_hint="'-o' / '--output'")
+    lists = {"--vf": list(vf), "--openings": list(openings), "--seeds": list(seeds)}
+    _spread_extra(list(extra or []), lists)
+    vf, openings, seeds = lists["--vf"], lists["--openings"], lists["--seeds"]
     vfs = _numbers(vf, float, "--vf")
     opening_list = _numbers(openings, float, "--openings")
     seed_list = _numbers(seeds, int, "--seeds")

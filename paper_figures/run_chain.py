@@ -1,7 +1,7 @@
 """The whole chain, sweep -> analyze -> figures, through the ``hopperhet`` command line.
 
-    python paper_figures/run_chain.py --short [--dry-run] [--workdir DIR] [--overwrite] [--movie]
-    python paper_figures/run_chain.py --paper [--dry-run] [--workdir DIR] [--overwrite] [--movie]
+    python paper_figures/run_chain.py --short [--dry-run] [--workdir DIR] [--overwrite] [--movie] [--report PATH]
+    python paper_figures/run_chain.py --paper [--dry-run] [--workdir DIR] [--overwrite] [--movie] [--report PATH]
 
 Steps (each a ``hopperhet`` command run with subprocess; ``--dry-run`` only prints them):
 
@@ -11,7 +11,11 @@ Steps (each a ``hopperhet`` command run with subprocess; ``--dry-run`` only prin
    the opening D (``--set hopper.opening=D``, files D<D>_seed<S>.h5) instead of ``--vf``;
 2. analyze: ``hopperhet analyze DIR/runs/X.h5 -o DIR/results/X.h5`` per run;
 3. figures: ``hopperhet figures DIR/results/*.h5 -o DIR/figures`` (with ``--movie``: the
-   movie of the first run at the slowest v_f as well).
+   movie of the first run at the slowest v_f as well);
+4. report: ``python paper_figures/report.py DIR/results/*.h5 --figures DIR/figures -o
+   DIR/REPORT.md`` (``--report PATH`` elsewhere): hopperhet's numbers beside the paper's,
+   with the scale of the runs stated; in the short mode with ``--smoke-test``, so the report
+   says at its top that its numbers mean nothing physically.
 
 Modes:
 
@@ -23,8 +27,9 @@ Modes:
   v_f = 0.45, 1.13 and 2.05 (``--vf``: D from the shipped calibration), seeds 1, 2, 3.
 
 A step whose output file exists is skipped (so an interrupted chain resumes where it
-stopped) unless ``--overwrite``, which reruns it and passes ``--overwrite`` on.  The chain
-stops at the first failing command, with its exit status.
+stopped) unless ``--overwrite``, which reruns it and passes ``--overwrite`` on; the figures
+and the report are always remade.  The chain stops at the first failing command, with its
+exit status.
 """
 from __future__ import annotations
 
@@ -47,11 +52,15 @@ MODES = {
 
 @dataclass(frozen=True)
 class Step:
-    """One command of the chain and the file it makes (None: the figures folder, always run)."""
+    """One command of the chain and the file it makes (None: figures or report, always run)."""
 
     stage: str
     argv: tuple[str, ...]
     output: Path | None
+
+
+#: The report script beside this one.
+REPORT_SCRIPT = Path(__file__).resolve().with_name("report.py")
 
 
 def hopperhet_command() -> list[str]:
@@ -66,8 +75,11 @@ def hopperhet_command() -> list[str]:
 
 
 def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = False,
-         hopperhet: list[str] | None = None) -> list[Step]:
-    """Every command of the chain in order (see the module docstring)."""
+         hopperhet: list[str] | None = None, report: Path | None = None,
+         invoked_by: str | None = None) -> list[Step]:
+    """Every command of the chain in order (see the module docstring).  ``report`` is the
+    report file (default ``workdir/REPORT.md``); ``invoked_by`` the chain's own command line,
+    written into the report."""
     cfg = MODES[mode]
     exe = list(hopperhet or hopperhet_command())
     again = ["--overwrite"] if overwrite else []
@@ -86,6 +98,13 @@ def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = Fal
     extra = ["--movie", str(first_run), "--movie-results", str(first_res)] if movie else []
     steps.append(Step("figures", tuple(exe + ["figures", *map(str, result_files), "-o", str(figures),
                                               "--overwrite", *extra]), None))
+    report_args = [sys.executable, str(REPORT_SCRIPT), *map(str, result_files), "--figures", str(figures),
+                   "-o", str(report if report is not None else workdir / "REPORT.md")]
+    if mode == "short":
+        report_args.append("--smoke-test")
+    if invoked_by:
+        report_args += ["--invoked-by", invoked_by]
+    steps.append(Step("report", tuple(report_args), None))
     return steps
 
 
@@ -118,9 +137,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     parser.add_argument("--overwrite", action="store_true", help="rerun steps whose output exists")
     parser.add_argument("--movie", action="store_true", help="also make the movie of the first run")
-    args = parser.parse_args(argv)
+    parser.add_argument("--report", type=Path, default=None, help="the report file (default: DIR/REPORT.md)")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     workdir = args.workdir or Path("out") / f"chain-{args.mode}"
-    steps = plan(args.mode, workdir, overwrite=args.overwrite, movie=args.movie)
+    command = shlex.join(["python", "paper_figures/run_chain.py", *(sys.argv[1:] if argv is None else argv)])
+    steps = plan(args.mode, workdir, overwrite=args.overwrite, movie=args.movie, report=args.report,
+                 invoked_by=command)
     return run(steps, dry_run=args.dry_run, overwrite=args.overwrite)
 
 

@@ -212,14 +212,15 @@ def test_paper_figure_script_and_chain_dry_run(result_files, tmp_path):
                            "--workdir", str(tmp_path / "chain")], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
-    assert len(lines) == 2 * 4 + 1 and not (tmp_path / "chain").exists()
+    assert len(lines) == 2 * 4 + 2 and not (tmp_path / "chain").exists()
     assert " simulate --scene hopper --set hopper.opening=6 --set particles.n=200 --set run.total_time=30 " \
         in lines[0]
     assert "--set run.discard_time=10 --set run.seed=1 -o" in lines[0] and lines[0].endswith("runs/D6_seed1.h5")
     assert " analyze " in lines[1] and lines[1].endswith("results/D6_seed1.h5")
-    assert " figures " in lines[-1] and lines[-1].count("results/D") == 4
+    assert " figures " in lines[-2] and lines[-2].count("results/D") == 4
+    assert "report.py " in lines[-1] and lines[-1].count("results/D") == 4 and "--smoke-test" in lines[-1]
     paper = subprocess.run([sys.executable, str(REPO / "paper_figures" / "run_chain.py"), "--paper", "--dry-run",
                             "--workdir", str(tmp_path / "paper")], capture_output=True, text=True, timeout=60)
     lines = paper.stdout.splitlines()
-    assert paper.returncode == 0 and len(lines) == 2 * 9 + 1
+    assert paper.returncode == 0 and len(lines) == 2 * 9 + 2 and "--smoke-test" not in lines[-1]
     assert sum(" --vf 1.13 " in x and "run.total_time=1000" in x for x in lines) == 3

@@ -90,9 +90,26 @@ def test_cli_plan_from_options(tmp_path):
     assert [r["name"] for r in json.loads(result.stdout)["runs"]] == ["seed1", "seed2", "seed3"]
 
 
+def test_cli_space_separated_values_go_to_the_one_multi_value_option(tmp_path):
+    def names(*args):
+        result = invoke("-o", tmp_path / "out", "--dry-run", *args)
+        assert result.exit_code == 0, result.output
+        return [r["name"] for r in json.loads(result.stdout)["runs"]]
+
+    spaced = names("--vf", "0.45", "1.13", "2.05", "--set", "particles.n=200")
+    assert spaced == names("--vf", "0.45,1.13,2.05", "--set", "particles.n=200")
+    assert spaced == [f"vf{v}_seed{s}" for v in (0.45, 1.13, 2.05) for s in (1, 2, 3)]
+    assert names("--openings", "6", "8", "--set", "particles.n=200") == names("--openings", "6,8") \
+        == [f"D{d}_seed{s}" for d in (6, 8) for s in (1, 2, 3)]
+    assert names("--seeds", "5", "6", *TINY_SETS) == ["seed5", "seed6"]
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("args,option", [
     (["--vf", "9"], "--vf"),  # outside the calibrated range
-    (["--vf", "0.45", "1.13"], "1.13"),  # several values go comma-separated
+    (["--vf", "0.45", "1.13", "--seeds", "1", "2"], "1.13"),  # space-separated with two such options: ambiguous
+    (["--openings", "6", "8", "--set", "particles.n=200", "run.total_time=3"], "run.total_time=3"),
+    (["runs"], "runs"),  # a stray argument (the output folder is -o)
     (["--vf", "abc"], "--vf"),
     (["--seeds", "1,x"], "--seeds"),
     (["--seeds", "1,1", "--openings", "6"], "--seeds"),

@@ -1,0 +1,43 @@
+"""paper_figures/run_chain.py --short, end to end: sweep -> analyze -> figures -> report.
+
+The chain runs the installed ``hopperhet`` console script in child processes (one Taichi
+thread each), from a folder outside the work tree so that the repository's ``cli/`` folder
+cannot shadow the installed ``hopperhet.cli`` (as in test_reproducibility.py).  About a
+minute on two idle cores: four 200-disk runs of 30 time units, their analyses, every
+figure and the report.
+"""
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+CHAIN_TIMEOUT_S = 900  # a safety net: the chain takes about a minute, a few on a busy machine
+STEMS = ("D6_seed1", "D6_seed2", "D12_seed1", "D12_seed2")
+
+
+def test_short_chain_makes_runs_results_figures_and_report(tmp_path):
+    work = tmp_path / "chain"
+    env = dict(os.environ, HOPPERHET_THREADS="1", HDF5_USE_FILE_LOCKING="FALSE")
+    done = subprocess.run([sys.executable, str(REPO / "paper_figures" / "run_chain.py"), "--short", "--workdir",
+                           str(work)], env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True,
+                          timeout=CHAIN_TIMEOUT_S)
+    assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:])
+    for stem in STEMS:
+        for folder in ("runs", "results"):
+            path = work / folder / f"{stem}.h5"
+            assert path.is_file() and path.stat().st_size > 0, path
+    for stem in ("fig1", "fig1_colour", "fig2", "fig3", "fig4", "fig5", "scaling"):
+        for suffix in (".png", ".pdf", ".data.npz", ".caption.txt"):
+            assert (work / "figures" / f"{stem}{suffix}").is_file(), f"{stem}{suffix}"
+    text = (work / "REPORT.md").read_text()
+    head = text.split("## Runs", 1)[0]
+    assert "SMOKE TEST" in head and "mean nothing physically" in head
+    assert "called by `python paper_figures/run_chain.py --short --workdir" in head
+    assert "**Scale: NOT the paper's.**" in head and "- N = 200 (paper: 1000)" in head
+    assert "- total time = 30 (paper: 1000)" in head and "- seeds: 1, 2" in head
+    assert "SHA-256: matches" in head  # the run files found and checked
+    assert "| # | quantity | v_f | paper [ref] | hopperhet | criterion | verdict |" in text
+    assert "[png](figures/fig4.png)" in text and "missing" not in text.split("## Figures", 1)[1]
+    assert "report.py " in done.stdout.splitlines()[-2]  # the last step (its output: the report's path)

@@ -1,0 +1,182 @@
+"""paper_figures/report.py: REPORT.md from synthetic results with planted numbers.
+
+One small analysis (planted_domains + run_analysis) is the base; every number the report
+compares (r_c, xi*, exponents, MSD curves, <tau_R^c> v_f, v_f) is then planted with
+dataclasses.replace, so each row's verdict is known in advance.  Run files are minimal
+HDF5 files holding only /parameters config_toml and provenance_json, as the simulator
+writes them.
+"""
+import dataclasses
+import importlib.util
+import json
+import re
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from hopperhet.analysis import AnalysisSettings, run_analysis, save_results
+from hopperhet.analysis.synthetic import planted_domains
+from hopperhet.analysis.trajectory import file_sha256
+
+REPO = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("paper_report", REPO / "paper_figures" / "report.py")
+report = importlib.util.module_from_spec(_spec)
+sys.modules["paper_report"] = report  # dataclasses look their module up
+_spec.loader.exec_module(report)
+
+LAG = np.geomspace(0.05, 20.0, 40)
+
+#: (v_f, seed, r_c, r_c_err, xi*, xi*_err, short exponent, long exponent)
+PLANTED = [
+    (0.45, 1, 0.44, 0.02, 5.5, 0.2, 1.79, 1.00),
+    (0.46, 2, 0.46, 0.02, 5.7, 0.2, 1.81, 1.02),
+    (1.13, 1, 0.40, 0.01, 5.2, 0.1, 1.80, 1.10),
+    (2.05, 1, 0.30, 0.01, 3.0, 0.1, 1.80, 1.50),
+]
+
+
+@pytest.fixture(scope="module")
+def base():
+    return run_analysis(planted_domains(side=10, domain=4, n_frames=60, seed=3),
+                        AnalysisSettings(stride=10, r_grid=(0.05, 0.5, 0.05)))
+
+
+def write_run_file(path, *, n, total, discard, seed, dt_snap=0.05, opening=8.0, vf=None):
+    config = (f'scene = "hopper"\n[particles]\nn = {n}\n[hopper]\nopening = {opening}\n'
+              f"[run]\ntotal_time = {total}\ndiscard_time = {discard}\ndt_snap = {dt_snap}\nseed = {seed}\n")
+    prov = {"packages": {"hopperhet": "0.1.0"}, "source": {"commit": "c0ffee" * 6 + "abcd", "dirty": False},
+            "seed": seed, "command_line": ["hopperhet", "simulate"] + (["--vf", str(vf)] if vf else [])}
+    with h5py.File(path, "w") as f:
+        p = f.create_group("parameters")
+        p.attrs["config_toml"] = config
+        p.attrs["provenance_json"] = json.dumps(prov)
+
+
+def planted(base, run_path, v_f, seed, r_c, r_c_err, xi, xi_err, short, long_, *, span=(10.0, 30.0), dt=0.05):
+    all_ = LAG ** long_
+    msd = {"all": all_, "slow": np.full(LAG.size, r_c ** 2), "fast": 2.0 * all_, "hh_slow": all_, "hh_fast": all_}
+    count = {k: np.full(LAG.size, 10) for k in msd}
+    t = np.arange(span[0], span[1] + dt / 2, dt)
+    return dataclasses.replace(
+        base, v_f_mean=v_f, r_c=r_c, r_c_err=r_c_err, xi_star=xi, xi_star_err=xi_err, exponent_short=short,
+        exponent_long=long_, msd_lag_time=LAG, msd=msd, msd_count=count, window_long=(1.0, 5.0), t_cross=10.0,
+        tau_c_mean=3.0 / v_f, tau_c_mean_times_vf=3.0, flow_time=t, input_path=str(run_path),
+        input_sha256=file_sha256(run_path) if Path(run_path).exists() else "")
+
+
+def make_results(base, folder, planted_rows, **run_kw):
+    """Run files in folder/runs, results files in folder/results (names carry no v_f)."""
+    (folder / "runs").mkdir(parents=True)
+    (folder / "results").mkdir()
+    span = run_kw.pop("span", (10.0, 30.0))
+    paths = []
+    for k, (v_f, seed, *numbers) in enumerate(planted_rows):
+        run = folder / "runs" / f"run{k}.h5"
+        write_run_file(run, seed=seed, vf=round(v_f, 2), **run_kw)
+        res = planted(base, run, v_f, seed, *numbers, span=span)
+        paths.append(folder / "results" / f"res{k}.h5")
+        save_results(res, paths[-1])
+    return paths
+
+
+def table_rows(text):
+    """{(quantity, v_f cell): (hopperhet cell, verdict)} of the comparison table."""
+    section = text.split("## Comparison", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        cells = [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line.strip().strip("|"))]
+        if len(cells) == 7 and cells[0].isdigit():
+            rows[(cells[1], cells[2])] = (cells[4], cells[6].strip("*"))
+    return rows
+
+
+@pytest.fixture(scope="module")
+def small_report(base, tmp_path_factory):
+    folder = tmp_path_factory.mktemp("small")
+    paths = make_results(base, folder, PLANTED, n=200, total=30, discard=10)
+    (folder / "figures").mkdir()
+    (folder / "figures" / "fig4.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    out = folder / "REPORT.md"
+    assert report.main([str(folder / "results"), "-o", str(out), "--figures", str(folder / "figures"),
+                        "--smoke-test", "--invoked-by", "run_chain.py --short"]) == 0
+    return out.read_text(), paths
+
+
+def test_table_puts_each_statement_beside_hopperhet_with_a_verdict(small_report):
+    text, _ = small_report
+    rows = table_rows(text)
+    print(text)
+    assert rows[("r_c", "0.45 (hopperhet 0.455)")] == ("0.45 ± 0.01 (SE over 2 seeds)", "agree")
+    assert rows[("r_c", "1.13 (hopperhet 1.13)")] == ("0.4 ± 0.01 (block jackknife, 1 seed)", "agree")
+    assert rows[("r_c", "2.05 (hopperhet 2.05)")][1] == "not comparable"  # the paper gives no number
+    assert rows[("r_c against v_f", "all")][1] == "agree"  # 0.45 -> 0.40 -> 0.30
+    assert rows[("ξ*", "0.45 (hopperhet 0.455)")] == ("5.6 ± 0.1 (SE over 2 seeds)", "agree")
+    assert rows[("ξ*", "2.05 (hopperhet 2.05)")] == ("3 ± 0.1 (block jackknife, 1 seed)", "disagree")
+    assert rows[("ξ* against v_f", "all")][1] == "disagree"  # xi* falls faster than r_c here
+    assert rows[("short-time MSD exponent", "1.13 (hopperhet 1.13)")] == ("1.8 (1 seed, no error stored)", "agree")
+    assert rows[("long-time MSD exponent", "1.13 (hopperhet 1.13)")][1] == "agree"
+    assert rows[("long-time MSD exponent", "2.05 (hopperhet 2.05)")][1] == "disagree"  # 1.5 > 1.2
+    slope, verdict = rows[("slow-disk MSD flat (plateau)", "0.45 (hopperhet 0.455)")]
+    assert verdict == "agree" and slope.startswith("log-log slope 0 ± 0 ")
+    ratio, verdict = rows[("slow-disk plateau / r_c^2", "0.45 (hopperhet 0.455)")]
+    assert verdict == "agree" and ratio.startswith("1 ")
+    assert rows[("fast-disk MSD / all-disk MSD", "1.13 (hopperhet 1.13)")] == ("2 (1 seed, no error stored)", "agree")
+    assert rows[("<τ_R^c> v_f", "0.45 (hopperhet 0.455)")] == ("3 ± 0 (SE over 2 seeds)", "not comparable")
+    assert rows[("<τ_R^c> v_f against v_f", "all")][1] == "agree"
+    assert "Summary: " in text and "hopperhet DISAGREES with the paper on: " in text
+    assert "ξ* at v_f = 2.05 (hopperhet 2.05)" in text
+
+
+def test_header_gives_command_protocol_provenance_and_says_not_paper_scale(small_report):
+    text, _ = small_report
+    head = text.split("## Runs", 1)[0]
+    assert "Made by `python " in head and "report.py " in head and "called by `run_chain.py --short`" in head
+    assert "SMOKE TEST" in head and "mean nothing physically" in head
+    assert "**Scale: NOT the paper's.**" in head
+    assert "- N = 200 (paper: 1000)" in head
+    assert "- total time = 30 (paper: 1000)" in head and "- discarded time = 10 (paper: 500)" in head
+    assert "recorded span 20 time units (paper: 500)" in head
+    assert "fewer than 3 seeds at v_f = 0.455 (2), 1.13 (1), 2.05 (1)" in head
+    assert "- seeds: 1, 2" in head and "- dt_snap: 0.05" in head
+    assert "c0ffeec0ffee" in head and "hopperhet 0.1.0" in head and "SHA-256: matches" in head
+    # the paper's statements are quoted with where they are
+    assert "**[P6]** Conclusions" in text and "$\\sim 5-6 d$ independent of flow velocity" in text
+    assert "$0.9 < \\gamma(v_f) < 1.2$" in text and "t^{1.8}" in text
+    # figures: relative links, missing ones said so
+    assert "[png](figures/fig4.png)" in text and "- `fig5`: missing" in text
+
+
+def test_paper_scale_is_stated_when_the_protocol_is_the_papers(base, tmp_path):
+    rows = [(v, s, 0.4, 0.01, 5.5, 0.1, 1.8, 1.0) for v in (0.45, 1.13, 2.05) for s in (1, 2, 3)]
+    paths = make_results(base, tmp_path, rows, n=1000, total=1000, discard=500, span=(500.0, 1000.0))
+    out = tmp_path / "REPORT.md"
+    assert report.main([*map(str, paths), "-o", str(out)]) == 0
+    text = out.read_text()
+    assert "**Scale: the paper's**" in text and "NOT the paper" not in text and "SMOKE TEST" not in text
+    rows = table_rows(text)
+    assert rows[("r_c", "1.13 (hopperhet 1.13)")] == ("0.4 ± 0 (SE over 3 seeds)", "agree")
+    assert rows[("r_c against v_f", "all")][1] == "disagree"  # a flat r_c does not decrease
+
+
+def test_missing_run_file_is_said_and_the_seed_comes_from_the_name(base, tmp_path):
+    res = planted(base, tmp_path / "gone.h5", 0.45, 4, 0.45, 0.01, 5.5, 0.1, 1.8, 1.0)
+    path = tmp_path / "vf0.45_seed4.h5"
+    save_results(res, path)
+    out = tmp_path / "R.md"
+    assert report.main([str(path), "-o", str(out)]) == 0
+    text = out.read_text()
+    assert "**Scale: NOT the paper's.**" in text
+    assert "N: unknown for 1 of 1 runs (run file not found)" in text
+    assert "seed 4 read from the file name" in text and "- seeds: 4 (some from file names)" in text
+    assert table_rows(text)[("r_c", "1.13")] == ("no hopperhet v_f within 10% of 1.13", "not comparable")
+
+
+def test_bad_input_exits_nonzero(tmp_path, capsys):
+    bad = tmp_path / "x.h5"
+    bad.write_text("not hdf5")
+    assert report.main([str(bad), "-o", str(tmp_path / "R.md")]) == 1
+    assert report.main([str(tmp_path / "empty_dir_missing"), "-o", str(tmp_path / "R.md")]) in (1, 2)
+    assert not (tmp_path / "R.md").exists()
