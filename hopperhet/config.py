@@ -26,6 +26,8 @@ ASSUMED = {
     "hopper.funnel_angle": "funnel walls at 45 degrees (MODEL.md, assumed)",
     "hopper.opening": "opening width D, calibrated against v_f (MODEL.md, assumed)",
     "hopper.insert_height": "re-insertion height above the free surface (assumed)",
+    "hopper.insert_band": "re-insertion line drawn per snapshot in a band 4 d_max high (assumed: one fixed "
+                          "line blocks itself and caps the re-insertion rate below the fast flows' outflow)",
     "hopper.keep_exit_velocity": "re-inserted disks start at rest (MODEL.md, assumed)",
     "hopper.outlet_rule": "reflection v_y -> |v_y| with probability p at the opening line (assumed)",
     "corner.rule": "opening edges collide as zero-radius corners with the wall rule (assumed)",
@@ -169,8 +171,10 @@ class Hopper:
     ``funnel_angle`` degrees with the horizontal and end at a centred opening of width
     ``opening`` D on the line y = 0.  A disk whose centre crosses the opening downward is
     reflected with probability ``p_reflect``, else re-inserted at rest ``insert_height``
-    above the free surface.  The channel is filled to ``fill_height`` above the funnel top
-    at the start.  No outflow for ``clog_time`` time units is reported as a clog.
+    above the free surface (the top of the dense pile), on a line drawn at each
+    synchronisation uniformly in a band ``insert_band`` largest diameters high.  The channel
+    is filled to ``fill_height`` above the funnel top at the start.  No outflow for
+    ``clog_time`` time units is reported as a clog.
     """
 
     width: float = 25.0
@@ -179,6 +183,7 @@ class Hopper:
     p_reflect: float = 0.5
     gravity: float = 1.0
     insert_height: float = 2.0
+    insert_band: float = 4.0
     keep_exit_velocity: bool = False
     initial_packing: float = 0.6
     clog_time: float = 20.0
@@ -191,6 +196,7 @@ class Hopper:
         _check_range("hopper.p_reflect", self.p_reflect, 0.0, 1.0)
         _check_range("hopper.gravity", self.gravity, 0.0, 1e3, lo_open=True)
         _check_range("hopper.insert_height", self.insert_height, 0.0, 1e3, lo_open=True)
+        _check_range("hopper.insert_band", self.insert_band, 0.0, 1e3)
         if not isinstance(self.keep_exit_velocity, bool):
             raise ConfigError("hopper.keep_exit_velocity", self.keep_exit_velocity, "true or false")
         _check_range("hopper.initial_packing", self.initial_packing, 0.0, 0.8, lo_open=True)

@@ -39,9 +39,6 @@ HISTORY = ("time", "exited", "reflected", "inserted", "queue", "kinetic", "poten
            "overlap", "vy_region")
 
 
-#: Height of the band over which the re-insertion line is drawn, in largest diameters (*assumed*;
-#: see Simulation.insertion_surface).
-INSERT_BAND = 4.0
 #: Counter-based stream of the re-insertion line's height (hopperhet.rng uses 1-5 of its 8).
 STREAM_INSERT_LINE = 6
 
@@ -129,10 +126,8 @@ class Simulation:
 
     def insertion_surface(self, t: float) -> float | None:
         """The surface the engine re-inserts above (at + insert_height) from synchronisation
-        time t on; called by the engine's ``prepare`` right before it retries its queue.
-
-        Stop-gap for two engine issues (reported; drop once ``EventEngine.prepare`` takes the
-        surface from its caller and ``try_insert`` spreads its tries over a band):
+        time t on; the engine's ``surface_source``, called by its ``prepare`` right before it
+        retries its queue.  It replaces the engine's own choice for two reasons:
 
         * the engine takes the free surface to be the highest present centre, which includes
           disks re-inserted moments ago and still falling: the insertion line then climbed
@@ -142,7 +137,8 @@ class Simulation:
           which caps the re-insertion rate near W / (1.5 d) ~ 15 disks per time unit for
           W = 25, below the outflow of the faster flows (v_f = 2.05 needs ~30), so the
           queue grew.  The line is therefore drawn at every synchronisation k uniformly in
-          [surface + insert_height, surface + insert_height + INSERT_BAND d_max] (*assumed*)
+          [surface + insert_height, surface + insert_height + insert_band d_max] (*assumed*,
+          ``hopper.insert_band``)
           from the counter-based generator keyed by (seed, STREAM_INSERT_LINE, k).
 
         Both are pure functions of the synchronised state and k, so a resumed run places the
@@ -159,7 +155,7 @@ class Simulation:
             return None
         k = int(round(t / self.config.run.dt_snap))
         u = float(rng.uniform(self.config.run.seed, STREAM_INSERT_LINE, np.array([k]))[0])
-        return y + u * INSERT_BAND * float(np.max(self.scene.diameter))
+        return y + u * self.config.hopper.insert_band * float(np.max(self.scene.diameter))
 
     def advance(self, k: int, on_batch: Callable[[int], None] | None = None) -> dict:
         """Run every event before t_k and synchronise there; returns the scan."""
@@ -224,7 +220,7 @@ def _engine_for(owner: "Simulation", spec):
     """An engine for ``spec``: a compiled one whose previous Simulation is gone and whose
     compile key matches, re-bound to ``spec`` (Taichi compiles an engine's kernels anew for
     every instance, tens of seconds each), else a new one; its ``prepare`` asks ``owner``
-    for the insertion surface (see :func:`_run_engine_class`).
+    for the insertion surface (``EventEngine.surface_source``).
 
     Re-binding loads the spec's constants; the state comes from ``load``/``set_state`` as
     for a new engine, so results are bitwise those of a fresh engine (tests/test_hopper.py
@@ -248,54 +244,19 @@ def _engine_for(owner: "Simulation", spec):
         engine.spec = spec
         engine._load_constants()
     else:
-        engine = _run_engine_class()(spec)
-    engine.surface_source = weakref.WeakMethod(owner.insertion_surface)
+        from hopperhet.engine.engine import EventEngine
+
+        engine = EventEngine(spec)
+    ref = weakref.WeakMethod(owner.insertion_surface)  # the pool must not keep its Simulation alive
+
+    def surface(t: float) -> float | None:
+        method = ref()
+        return None if method is None else method(t)
+
+    engine.surface_source = surface
     if key is not None:
         _ENGINE_POOL[key] = (engine, weakref.ref(owner))
     return engine
-
-
-_RUN_ENGINE: list = [None]
-
-
-def _run_engine_class():
-    """EventEngine whose ``prepare`` sets the insertion surface from its Simulation right
-    before the queue is retried (Simulation.insertion_surface explains why).
-
-    The base ``prepare`` runs unchanged; only its call of the ``_prepare_cells`` kernel (cells
-    rebuilt, then the queue retried) is preceded by writing the surface.  If the engine stops
-    making that call, RuntimeError says so instead of silently using its own surface.
-    """
-    if _RUN_ENGINE[0] is None:
-        from hopperhet.engine.engine import EventEngine
-
-        class RunEngine(EventEngine):
-            surface_source = None
-
-            def prepare(self, t: float) -> None:
-                source = self.surface_source() if self.surface_source is not None else None
-                if source is None:
-                    return super().prepare(t)
-                kernel, called = self._prepare_cells, []
-
-                def surface_then_cells(tt):
-                    called.append(tt)
-                    y = source(tt)
-                    if y is not None:
-                        self.par[self.SURFACE] = y
-                    kernel(tt)
-
-                self._prepare_cells = surface_then_cells
-                try:
-                    super().prepare(t)
-                finally:
-                    self._prepare_cells = kernel
-                if not called:
-                    raise RuntimeError("EventEngine.prepare no longer calls _prepare_cells: update "
-                                       "hopperhet.simulation._run_engine_class")
-
-        _RUN_ENGINE[0] = RunEngine
-    return _RUN_ENGINE[0]
 
 
 # --------------------------------------------------------------------------- run files

@@ -23,7 +23,7 @@ inelastic branch when every restitution is 1, no corner or outlet code where the
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import taichi as ti
@@ -106,6 +106,13 @@ def _next_pow2(n: int) -> int:
 
 class EventEngine:
     """Owns the Taichi state of one scene and its compiled kernels (see module docstring)."""
+
+    #: Scene hook for the re-insertion surface: None (the highest present centre, from the
+    #: synchronisation scan), or a callable t -> float | None called by :meth:`prepare` at
+    #: every synchronisation (also from ``load`` and ``set_state``) right before the queue is
+    #: retried; None from it keeps the scan's value.  It must be a pure function of the
+    #: synchronised state and t, so that resumed runs stay bitwise.
+    surface_source: Optional[Callable[[float], Optional[float]]] = None
 
     def __init__(self, spec: EngineSpec):
         self.spec = spec
@@ -723,6 +730,10 @@ class EventEngine:
         surface = float(self.scan[2])
         if math.isfinite(surface):
             self.par[self.SURFACE] = surface
+        if self.surface_source is not None:
+            y = self.surface_source(t)
+            if y is not None:
+                self.par[self.SURFACE] = y
         self._prepare_cells(t)
         self._check_status()
         self._predict_all(t)
