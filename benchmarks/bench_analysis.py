@@ -1,6 +1,7 @@
 """Benchmark of the analysis at paper scale, and of the MSD against freud.
 
     /tmp/venv/bin/python benchmarks/bench_analysis.py [--frames 10000] [--disks 1000] [--threads N]
+        [--msd-repeats 3] [--msd-only]
 
 1. A synthetic paper-scale record (default 10^4 snapshots of 1000 disks,
    :func:`hopperhet.analysis.synthetic.channel_flow`) is written as an H5MD file.
@@ -12,8 +13,13 @@
 3. MSD against ``freud.msd.MSD`` (window mode) on the same data: the record's flow-subtracted
    displacements with re-insertion jumps removed, every disk followed over the whole record,
    every frame a time origin.  freud gives all lags by FFT; hopperhet evaluates its
-   quasi-logarithmic lag grid.  Both times and the largest difference at the common lags
-   are reported (freud works in float32).  Skipped with a message when freud is missing.
+   quasi-logarithmic lag grid.  Both run in one process with the same thread count
+   (Taichi's, given to freud), interleaved ``--msd-repeats`` times; the minimum time of
+   each is reported, with every run and the load average.  The largest relative
+   differences at the common lags are reported against freud (float32), plain NumPy
+   direct differences in float64 and the FFT formula in float64.  Skipped with a message
+   when freud is missing.  ``--msd-only`` runs only this step and replaces only the
+   ``msd_vs_freud`` section of the output file.
 
 Results go to ``benchmarks/results/analysis.json`` with the machine and versions.
 """
@@ -74,8 +80,12 @@ def child(run_path: str, out_path: str, threads: int | None) -> dict:
     }
 
 
-def msd_comparison(run_path: str, threads: int | None) -> dict:
-    """hopperhet's MSD kernel against freud on the same flow-subtracted displacements."""
+def msd_comparison(run_path: str, threads: int | None, repeats: int = 3) -> dict:
+    """hopperhet's MSD kernel against freud on the same flow-subtracted displacements.
+
+    Both run with the same number of threads (Taichi's, given to freud's TBB pool), in this
+    process, interleaved ``repeats`` times; the minimum of each is the reported time.
+    """
     import numpy as np
 
     from hopperhet.analysis import AnalysisSettings, load_trajectory
@@ -83,18 +93,22 @@ def msd_comparison(run_path: str, threads: int | None) -> dict:
     from hopperhet.analysis.msd import group_msd, lag_frames
     from hopperhet.analysis.origins import Origins
     from hopperhet.analysis.pipeline import prepare
+    from hopperhet.runtime import taichi_threads
 
     try:
         import freud
     except ImportError:
         return {"skipped": "freud is not importable (pip install freud-analysis)"}
     ensure_taichi(threads)
+    n_threads = taichi_threads()
+    freud.parallel.set_num_threads(n_threads)
     traj = load_trajectory(run_path)
     prep = prepare(traj, AnalysisSettings())
     steps = prep.steps.copy()  # [N, F, 2]
     steps[traj.reinserted_mask().T] = 0.0  # the jump is never motion
     n_disks, n_frames, _ = steps.shape
     cumulative = np.cumsum(steps, axis=1)
+    del steps, prep
     # every frame an origin, every disk followed to the end of the record
     t0 = np.arange(n_frames - 1, dtype=np.int32)
     n_items = t0.size * n_disks
@@ -109,22 +123,49 @@ def msd_comparison(run_path: str, threads: int | None) -> dict:
                                   origins.origin[:2 * n_disks], origins.disk[:2 * n_disks],
                                   origins.end[:2 * n_disks], origins.position[:2 * n_disks]),
               groups[:2 * n_disks], lags[:2], n_groups=1)  # compile outside the timing
-    t = time.perf_counter()
-    ours, count = group_msd(cumulative, origins, groups, lags, n_groups=1)
-    t_ours = time.perf_counter() - t
     positions = np.zeros((n_frames, n_disks, 3))
     positions[:, :, :2] = cumulative.transpose(1, 0, 2)
-    t = time.perf_counter()
-    theirs = freud.msd.MSD(mode="window").compute(positions).msd
-    t_freud = time.perf_counter() - t
+    load_before = os.getloadavg()
+    t_ours, t_freud = [], []
+    for _ in range(max(1, repeats)):
+        t = time.perf_counter()
+        ours, count = group_msd(cumulative, origins, groups, lags, n_groups=1)
+        t_ours.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        theirs = freud.msd.MSD(mode="window").compute(positions).msd
+        t_freud.append(time.perf_counter() - t)
+    load_after = os.getloadavg()
+    del positions
     diff = np.abs(ours[0] - theirs[lags])
-    exact = _window_msd_f64(cumulative.transpose(1, 0, 2))[lags]
-    return {"hopperhet_s": t_ours, "freud_s": t_freud, "freud_version": freud.__version__,
+    direct = _direct_msd_f64(cumulative, lags)
+    fft = _window_msd_f64(cumulative.transpose(1, 0, 2))[lags]
+    return {"hopperhet_s": min(t_ours), "freud_s": min(t_freud),
+            "hopperhet_runs_s": t_ours, "freud_runs_s": t_freud,
+            "threads": {"hopperhet_taichi": n_threads, "freud_tbb": freud.parallel.get_num_threads()},
+            "load_average_before_after": [load_before, load_after],
+            "freud_version": freud.__version__,
             "n_lags_hopperhet": int(lags.size), "n_lags_freud": int(theirs.size),
+            "max_rel_diff_vs_numpy_direct_f64": float((np.abs(ours[0] - direct) / direct).max()),
             "max_abs_diff": float(diff.max()), "max_rel_diff": float((diff / np.abs(theirs[lags])).max()),
-            "max_rel_diff_vs_float64_fft": float((np.abs(ours[0] - exact) / np.abs(exact)).max()),
-            "note": "freud: all lags by FFT in float32; hopperhet: quasi-log lag grid in float64, "
-                    "every frame an origin, all disks followed over the whole record"}
+            "max_rel_diff_vs_float64_fft": float((np.abs(ours[0] - fft) / np.abs(fft)).max()),
+            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "note": "times: min over interleaved runs in one process, same thread count; "
+                    "freud: all lags by FFT in float32; hopperhet: quasi-log lag grid in float64, "
+                    "every frame an origin, all disks followed over the whole record; "
+                    "max_rel_diff*: against freud (float32), NumPy direct differences in float64 "
+                    "(per-origin mean, then mean over origins) and the FFT formula in float64"}
+
+
+def _direct_msd_f64(cumulative, lags):
+    """[nlag] plain NumPy MSD of every origin, cumulative [N, F, 2]: mean over origins t of the
+    mean over disks of |C[:, t + m] - C[:, t]|^2."""
+    import numpy as np
+
+    out = np.empty(len(lags))
+    for q, m in enumerate(lags):
+        d = cumulative[:, m:] - cumulative[:, :-m]
+        out[q] = np.square(d).sum(axis=2).mean(axis=0).mean()
+    return out
 
 
 def _window_msd_f64(x):
@@ -153,13 +194,16 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--output", default=os.path.join(HERE, "results", "analysis.json"))
     ap.add_argument("--child", nargs=2, metavar=("RUN", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--msd-repeats", type=int, default=3, help="interleaved MSD runs of each code (min reported)")
+    ap.add_argument("--msd-only", action="store_true",
+                    help="run only step 3 and replace the msd_vs_freud section of --output, keeping the rest")
     ap.add_argument("--msd-child", metavar="RUN", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         print(json.dumps(child(*args.child, args.threads)))
         return 0
     if args.msd_child:
-        print(json.dumps(msd_comparison(args.msd_child, args.threads)))
+        print(json.dumps(msd_comparison(args.msd_child, args.threads, args.msd_repeats)))
         return 0
 
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
@@ -169,17 +213,34 @@ def main(argv=None) -> int:
     import hopperhet
     from hopperhet.analysis.synthetic import channel_flow, write_h5md
 
+    cmd = [sys.executable, os.path.abspath(__file__), "--msd-repeats", str(args.msd_repeats)]
+    cmd += ["--threads", str(args.threads)] if args.threads else []
     with tempfile.TemporaryDirectory(prefix="hopperhet-bench-") as tmp:
         run_path, out_path = os.path.join(tmp, "run.h5"), os.path.join(tmp, "results.h5")
         t = time.perf_counter()
         write_h5md(channel_flow(n_disks=args.disks, n_frames=args.frames, seed=1), run_path)
         t_gen = time.perf_counter() - t
-        cmd = [sys.executable, os.path.abspath(__file__)] + (["--threads", str(args.threads)] if args.threads else [])
-        analysis = json.loads(subprocess.run(cmd + ["--child", run_path, out_path], check=True,
-                                             capture_output=True, text=True).stdout.strip().splitlines()[-1])
+        if not args.msd_only:
+            analysis = json.loads(subprocess.run(cmd + ["--child", run_path, out_path], check=True,
+                                                 capture_output=True, text=True).stdout.strip().splitlines()[-1])
         msd = json.loads(subprocess.run(cmd + ["--msd-child", run_path], check=True,
                                         capture_output=True, text=True).stdout.strip().splitlines()[-1])
         size = os.path.getsize(run_path)
+    machine = {"platform": platform.platform(), "processor": _cpu_model(), "cpu_count": os.cpu_count(),
+               "threads": args.threads, "load_average": os.getloadavg()}
+    versions = {"python": platform.python_version(), "hopperhet": hopperhet.__version__,
+                "numpy": np.__version__, "h5py": h5py.__version__, "taichi": _taichi_version()}
+    if args.msd_only:  # this section alone, with its own record, machine and versions
+        report = {}
+        if os.path.exists(args.output):
+            with open(args.output, encoding="utf-8") as fh:
+                report = json.load(fh)
+        msd.update(record={"frames": args.frames, "disks": args.disks, "file_bytes": size},
+                   machine=machine, versions=versions)
+        report["msd_vs_freud"] = msd
+        _write(report, args.output)
+        print(json.dumps(msd, indent=2))
+        return 0
     report = {
         "benchmark": "hopperhet analysis, synthetic channel_flow record, default settings (stride 10)",
         "record": {"frames": args.frames, "disks": args.disks, "file_bytes": size, "generation_s": t_gen},
@@ -187,18 +248,19 @@ def main(argv=None) -> int:
         "targets": {"wall_s": 60, "memory_gb": 4,
                     "met": analysis["wall_s"]["total"] <= 60 and analysis["peak_rss_gb"] <= 4},
         "msd_vs_freud": msd,
-        "machine": {"platform": platform.platform(), "processor": _cpu_model(),
-                    "cpu_count": os.cpu_count(), "threads": args.threads,
-                    "load_average": os.getloadavg()},
-        "versions": {"python": platform.python_version(), "hopperhet": hopperhet.__version__,
-                     "numpy": np.__version__, "h5py": h5py.__version__, "taichi": _taichi_version()},
+        "machine": machine,
+        "versions": versions,
         "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    os.makedirs(os.path.dirname(args.output), exist_ok=True)
-    with open(args.output, "w", encoding="utf-8") as fh:
-        json.dump(report, fh, indent=2)
+    _write(report, args.output)
     print(json.dumps(report, indent=2))
     return 0
+
+
+def _write(report: dict, path: str) -> None:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(report, fh, indent=2)
 
 
 def _cpu_model() -> str:
