@@ -15,7 +15,7 @@ from hopperhet.analysis.synthetic import planted_domains
 
 SCHEMA = ["grid/r", "grid/l", "grid/t0_frames", "region", "flow/time", "flow/v_f", "tau/mean",
           "tau/censored_fraction", "tau/n_samples", "coarse/m2", "coarse/xi", "coarse/xi_err", "hist/edges",
-          "hist/density", "maps/positions", "maps/diameter", "maps/tau", "maps/tau_cg", "maps/l", "tau_c/values",
+          "hist/density", "maps/positions", "maps/diameter", "maps/tau", "maps/tau_cg", "maps/l", "maps/disk", "maps/tau_c", "tau_c/values",
           "msd/lag_time"] + [f"msd/{p}{g}" for g in ("all", "slow", "fast", "hh_slow", "hh_fast")
                              for p in ("", "count_")]
 
@@ -43,6 +43,22 @@ def test_save_and_load_round_trip(result, tmp_path):
             np.testing.assert_array_equal(np.asarray(other), np.asarray(value), err_msg=name)
         else:
             assert other == value, name
+
+
+def test_map_names_its_disks_and_their_tau_at_r_c():
+    traj = planted_domains(side=12, domain=4, n_frames=100, seed=7)
+    res = run_analysis(traj, AnalysisSettings(stride=10, r_grid=(0.05, 0.5, 0.05)))
+    disk = res.map_disk
+    assert disk.size == len(res.map_positions) > 0 and len(set(disk.tolist())) == disk.size
+    np.testing.assert_array_equal(np.asarray(traj.positions)[res.map_frame, disk], res.map_positions)
+    assert res.map_tau_c.shape == disk.shape
+    finite = np.isfinite(res.map_tau_c)
+    assert finite.any()
+    # tau_R is non-decreasing in r: tau_R^c lies between the grid values around r_c
+    below, above = np.searchsorted(res.r, res.r_c) - 1, np.searchsorted(res.r, res.r_c)
+    ok = finite & np.isfinite(res.map_tau[:, above])
+    assert np.all(res.map_tau[ok, below] <= res.map_tau_c[ok] + 1e-12)
+    assert np.all(res.map_tau_c[ok] <= res.map_tau[ok, above] + 1e-12)
 
 
 def test_file_follows_the_schema(result, tmp_path):

@@ -143,6 +143,7 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
 
     report.stage("msd")
     mob = _mobility(traj, prep, settings, peak.r_c)
+    tau_c_items = mob.pop("tau_c_items")
 
     report.stage("maps")
     mid = origins.n_t0 // 2
@@ -163,7 +164,8 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
         map_tau_cg=coarse.coarse_values(tau, ncross, origins, map_l, mid), map_l=map_l,
         n_t0=origins.n_t0, n_disks_in_A_mean=float(origins.counts().mean()),
         settings=_settings_dict(settings, prep.region, prep.region_source, l_values, velocity_used),
-        input_path=traj.source, input_sha256=input_sha256, hopperhet_version=__version__, **mob,
+        input_path=traj.source, input_sha256=input_sha256, hopperhet_version=__version__,
+        map_disk=origins.disk[lo:hi].astype(np.int64), map_tau_c=tau_c_items[lo:hi].copy(), **mob,
     )
     report.finish()
     return result
@@ -199,6 +201,7 @@ def _mobility(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, r_c:
     tau_c_values = tau_c[np.isfinite(tau_c)]
     tau_c_mean = float(tau_c_values.mean()) if tau_c_values.size else math.nan
     return dict(
+        tau_c_items=tau_c,
         tau_c_values=tau_c_values, tau_c_mean=tau_c_mean, tau_c_mean_times_vf=tau_c_mean * v_f_mean,
         msd_lag_time=lag_time, msd={g: msd_values[k] for k, g in enumerate(msd_mod.GROUPS)},
         msd_count={g: msd_counts[k] for k, g in enumerate(msd_mod.GROUPS)},

@@ -10,7 +10,8 @@ HDF5 layout (fixed schema, read by the figures):
         attrs r_c, r_c_err, r_c_grid, xi_star, xi_star_err
     /hist/edges [nbins + 1]  /hist/density [nr, nl, nbins]     P(tau_R(r, l) - tau_bar)
     /maps (attr frame) positions [N_A, 2], diameter [N_A], tau [N_A, nr],
-          tau_cg [N_A, nr, n_map_l], l [n_map_l]
+          tau_cg [N_A, nr, n_map_l], l [n_map_l], disk [N_A] (index in the input),
+          tau_c [N_A] (tau_R^c at the refined r_c)
     /tau_c/values [M] (attrs mean, mean_times_vf)
     /msd/lag_time [nlag], /msd/<g> and /msd/count_<g> [nlag] for g in all, slow, fast,
         hh_slow, hh_fast; attrs t_cross, exponent_short, exponent_long, window_short [2],
@@ -87,6 +88,8 @@ class AnalysisResult:
     input_path: str = ""
     input_sha256: str = ""
     hopperhet_version: str = ""
+    map_disk: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    map_tau_c: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def summary(self) -> dict[str, Any]:
@@ -151,6 +154,8 @@ def save_results(result: AnalysisResult, path: str | os.PathLike) -> None:
         m["tau"] = result.map_tau
         m["tau_cg"] = result.map_tau_cg
         m["l"] = result.map_l
+        m["disk"] = np.asarray(result.map_disk, dtype=np.int64)
+        m["tau_c"] = np.asarray(result.map_tau_c, dtype=np.float64)
         t = f.create_group("tau_c")
         t["values"] = result.tau_c_values
         t.attrs["mean"] = float(result.tau_c_mean)
@@ -215,4 +220,5 @@ def load_results(path: str | os.PathLike) -> AnalysisResult:
             settings=json.loads(_str(f.attrs["settings_json"])),
             input_path=_str(f.attrs["input_path"]), input_sha256=_str(f.attrs["input_sha256"]),
             hopperhet_version=_str(f.attrs["hopperhet_version"]),
+            **({"map_disk": a("maps/disk"), "map_tau_c": a("maps/tau_c")} if "disk" in m else {}),
         )

@@ -126,7 +126,11 @@ def make_movie(run_path, result: AnalysisResult, outdir, *, n_frames: int = 100,
 
     frames, times, positions, present, diameter = _read_frames(run_path, wanted)
     ir = nearest_index(result.r, result.r_c_grid if math.isfinite(result.r_c_grid) else 0.4)
-    match = match_disks(positions[0], np.asarray(result.map_positions))
+    disk = np.asarray(result.map_disk)
+    if disk.size == len(result.map_positions) and disk.size and disk.max() < positions.shape[1]:
+        match = disk.astype(np.int64)  # the results name the disks
+    else:  # older results: find the map disks by position
+        match = match_disks(positions[0], np.asarray(result.map_positions))
     if (match < 0).any():
         notes.append(f"{int((match < 0).sum())} of the {len(match)} map disks were not found at the map frame of "
                      "the run file (drawn as other disks)")
