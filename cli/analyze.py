@@ -75,6 +75,9 @@ def analyze(
         os.replace(tmp_h5, output)
         os.replace(tmp_json, summary_file)
     typer.echo(summary_json(result))
+    if not result.xi_peak_interior:
+        err(f"Warning: xi(r) is largest at the end of the r grid (r = {result.r_c_grid:g}): it has no peak "
+            "there, so r_c and xi* are bounds, not a peak; widen --r-grid to look further", err=True)
 
 
 def _settings(r_grid, l_grid, region, stride):

@@ -137,6 +137,11 @@ CLAIMS: tuple[Claim, ...] = (
           "constant could be an important clue",
           "<tau_R^c> v_f is constant in v_f; no value of the constant is given, and no figure of it is in the "
           "paper (hopperhet's 'scaling' figure draws it)."),
+    Claim("xi_peak", "Relaxation times and cage-breaking fluctuations (discussion of Fig. 4)",
+          "As can be clearly seen in Fig. 4, there is a distinct peak in $\\xi(r)$ from which two separate and "
+          "interesting length scales can be extracted",
+          "xi(r) has an interior maximum at every v_f: hopperhet's xi(r) must be largest strictly inside its r grid "
+          "(default 0.05 to 1.5); a maximum at the grid's end means no peak was found, and r_c, xi* are then bounds."),
 )
 CLAIM = {c.key: c for c in CLAIMS}
 CLAIM_NUMBER = {c.key: k for k, c in enumerate(CLAIMS, 1)}
@@ -465,6 +470,16 @@ def comparison_rows(groups: Sequence[Group]) -> list[Row]:
                     "no number (Fig. 4 inset only)",
                     g.quantity("r_c", "r_c_err").text() if g else _no_match(2.05),
                     "the paper gives no number", NOT_COMPARABLE))
+
+    # "xi(r) has one clear peak": an interior maximum on the r grid, per v_f
+    for g in groups:
+        inside = [bool(r.result.xi_peak_interior) for r in g.runs]
+        where = ", ".join(f"{r.result.r_c_grid:g}" for r in g.runs)
+        rows.append(Row("ξ(r) has a peak", _where(g), "xi_peak", "one clear peak",
+                        f"{sum(inside)} of {len(inside)} seeds with the maximum inside the r grid "
+                        f"(grid argmax r = {where})",
+                        "every seed's maximum of ξ(r) lies strictly inside the r grid",
+                        AGREE if all(inside) else DISAGREE))
 
     # r_c trend
     rc = [(g.v_f.value, g.quantity("r_c", "r_c_err")) for g in known]

@@ -136,7 +136,7 @@ def planted():
 def test_planted_domains_give_a_peak_in_xi(planted):
     for s, res in planted.items():
         k = int(np.nanargmax(res.xi))
-        assert 0 < k < len(res.r) - 1, f"S = {s}: peak at the grid edge"
+        assert 0 < k < len(res.r) - 1 and res.xi_peak_interior, f"S = {s}: peak at the grid edge"
         assert res.xi_star > 1.2 * max(res.xi[0], res.xi[-1]), f"S = {s}: no clear peak"
         assert np.isfinite(res.r_c_err) and np.isfinite(res.xi_star_err)
 

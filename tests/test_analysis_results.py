@@ -84,7 +84,16 @@ def test_file_follows_the_schema(result, tmp_path):
     assert settings.r_grid == (0.05, 0.5, 0.05)
     assert set(summary) == {"r_c", "r_c_err", "xi_star", "xi_star_err", "tau_c_mean", "tau_c_mean_times_vf",
                             "v_f_mean", "t_cross", "exponent_short", "exponent_long", "censored_fraction_at_r_c",
-                            "n_t0", "n_disks_in_A_mean", "input_sha256"}
+                            "n_t0", "n_disks_in_A_mean", "input_sha256", "xi_peak_interior"}
+
+
+def test_xi_peak_interior_flags_a_maximum_at_the_grid_end(result):
+    import dataclasses
+
+    inside = dataclasses.replace(result, r_c_grid=float(result.r[3]))
+    assert inside.xi_peak_interior and inside.summary["xi_peak_interior"] is True
+    at_end = dataclasses.replace(result, r_c_grid=float(result.r[-1]))
+    assert not at_end.xi_peak_interior and at_end.summary["xi_peak_interior"] is False
 
 
 def test_histograms_are_densities(result):

@@ -31,7 +31,7 @@ import numpy as np
 
 from .msd import GROUPS
 
-SUMMARY_KEYS = ("r_c", "r_c_err", "xi_star", "xi_star_err", "tau_c_mean", "tau_c_mean_times_vf", "v_f_mean",
+SUMMARY_KEYS = ("r_c", "r_c_err", "xi_star", "xi_star_err", "xi_peak_interior", "tau_c_mean", "tau_c_mean_times_vf", "v_f_mean",
                 "t_cross", "exponent_short", "exponent_long", "censored_fraction_at_r_c", "n_t0",
                 "n_disks_in_A_mean", "input_sha256")
 
@@ -90,6 +90,14 @@ class AnalysisResult:
     hopperhet_version: str = ""
     map_disk: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     map_tau_c: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def xi_peak_interior(self) -> bool:
+        """True if the grid maximum of xi(r) lies strictly inside the r grid: xi has a peak
+        there.  False when xi(r) is largest at an end of the grid (r_c is then that end, and
+        is a bound, not a peak: widen the grid or read it as "no peak")."""
+        r = np.asarray(self.r, dtype=np.float64)
+        return bool(r.size >= 3 and math.isfinite(self.r_c_grid) and r[0] < self.r_c_grid < r[-1])
 
     @property
     def summary(self) -> dict[str, Any]:
