@@ -15,7 +15,8 @@ from typing import Optional
 
 import typer
 
-_OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region", "stride": "--stride"}
+_OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region", "stride": "--stride",
+                 "follow_region": "--follow-region"}
 
 
 def analyze(
@@ -28,6 +29,9 @@ def analyze(
                                               "smaller side of the region)."),
     region: Optional[str] = typer.Option(None, "--region", metavar="X0,X1,Y0,Y1",
                                          help="Analysis region A (default: the file's, else from the flow)."),
+    follow_region: Optional[str] = typer.Option(None, "--follow-region", metavar="X0,X1,Y0,Y1",
+                                                help="Follow disks that start in A inside this larger rectangle "
+                                                     "(default: A itself, as the paper; fewer censored disks)."),
     stride: int = typer.Option(10, "--stride", help="Time origins every STRIDE frames (>= 1)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for the kernels (>= 1)."),
     group: Optional[str] = typer.Option(None, "--group", help="Particles group, if the file has several."),
@@ -46,7 +50,7 @@ def analyze(
                 raise typer.BadParameter(f"{p} exists; pass --overwrite to replace it", param_hint="'-o' / '--output'")
     if threads is not None and threads < 1:
         raise typer.BadParameter(f"{threads} is not allowed: expected an integer >= 1", param_hint="'--threads'")
-    settings = _settings(r_grid, l_grid, region, stride)
+    settings = _settings(r_grid, l_grid, region, stride, follow_region)
 
     from hopperhet.analysis import AnalysisError, TrajectoryError, load_trajectory, run_analysis
     from hopperhet.analysis.results import save_results, summary_json, write_summary
@@ -62,7 +66,8 @@ def analyze(
         result = _run_with_progress(lambda cb: run_analysis(traj, settings, progress=cb, threads=threads,
                                                             input_sha256=file_sha256(run)))
     except AnalysisError as exc:
-        if exc.option in _OPTION_NAMES and (exc.option != "region" or region is not None):
+        if exc.option in _OPTION_NAMES and (exc.option != "region" or region is not None) \
+                and (exc.option != "follow_region" or follow_region is not None):
             raise typer.BadParameter(str(exc), param_hint=f"'{_OPTION_NAMES[exc.option]}'") from None
         err(f"Error: {exc}", err=True)
         raise typer.Exit(1) from None
@@ -80,7 +85,7 @@ def analyze(
             "there, so r_c and xi* are bounds, not a peak; widen --r-grid to look further", err=True)
 
 
-def _settings(r_grid, l_grid, region, stride):
+def _settings(r_grid, l_grid, region, stride, follow_region=None):
     from hopperhet.analysis import AnalysisSettings, SettingsError, parse_grid, parse_region
 
     try:
@@ -91,10 +96,13 @@ def _settings(r_grid, l_grid, region, stride):
             kwargs["l_grid"] = parse_grid(l_grid, "l_grid")
         if region is not None:
             kwargs["region"] = parse_region(region, "region")
+        if follow_region is not None:
+            kwargs["follow_region"] = parse_region(follow_region, "follow_region")
         return AnalysisSettings(**kwargs)
     except SettingsError as exc:
         option = _OPTION_NAMES.get(exc.option, exc.option)
-        given = {"r_grid": r_grid, "l_grid": l_grid, "region": region, "stride": stride}.get(exc.option, exc.value)
+        given = {"r_grid": r_grid, "l_grid": l_grid, "region": region, "stride": stride,
+                 "follow_region": follow_region}.get(exc.option, exc.value)
         raise typer.BadParameter(f"{given!r} is not allowed: expected {exc.allowed}",
                                  param_hint=f"'{option}'") from None
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from hopperhet.analysis import AnalysisSettings, Trajectory, run_analysis
+from hopperhet.analysis import AnalysisError, AnalysisSettings, SettingsError, Trajectory, run_analysis
 from hopperhet.analysis.coarse import xi_peak
 from hopperhet.analysis.pipeline import prepare
 from hopperhet.analysis.relaxation import first_passage_times
@@ -88,6 +88,33 @@ def test_disk_leaving_region_is_censored():
     assert np.isfinite(tau_small[k, 0]) and np.all(np.isnan(tau_small[k, 1:]))
     res = run_analysis(small, AnalysisSettings(stride=29, r_grid=r_grid))
     assert res.censored_fraction[1] > 0
+
+
+def test_follow_region_follows_a_disk_beyond_a_but_takes_origins_in_a():
+    """With follow_region larger than A the disk that leaves A is followed on (not censored);
+    follow_region = A is the default; one that does not contain A is refused."""
+    n_frames, dt = 30, 0.1
+    times = dt * np.arange(n_frames)
+    start = lattice(4, 1.2)
+    vel = np.zeros((n_frames, len(start), 2))
+    vel[:, 0, 0] = 1.0  # disk 0 runs along +x at speed 1
+    pos = start[None] + np.cumsum(vel * dt, axis=0) - vel[:1] * dt
+    r_grid = (0.5, 1.5, 0.5)
+    small = Trajectory(positions=pos, times=times, velocities=vel, region=(-0.5, 1.0, -0.5, 4.5))
+    base = AnalysisSettings(stride=29, r_grid=r_grid)
+    follow = AnalysisSettings(stride=29, r_grid=r_grid, follow_region=(-0.5, 100.0, -0.5, 4.5))
+    same = AnalysisSettings(stride=29, r_grid=r_grid, follow_region=(-0.5, 1.0, -0.5, 4.5))
+    prep0, tau0, _ = item_tau(small, base)
+    prep1, tau1, _ = item_tau(small, follow)
+    _, tau2, _ = item_tau(small, same)
+    np.testing.assert_array_equal(prep1.origins.disk, prep0.origins.disk)  # origins: the disks in A
+    k = int(np.nonzero(prep1.origins.disk == 0)[0][0])
+    assert np.all(np.isnan(tau0[k, 1:])) and np.all(np.isfinite(tau1[k]))
+    np.testing.assert_array_equal(tau2, tau0)
+    with pytest.raises(AnalysisError, match="does not contain"):
+        run_analysis(small, AnalysisSettings(stride=29, r_grid=r_grid, follow_region=(0.0, 100.0, -0.5, 4.5)))
+    with pytest.raises(SettingsError, match="follow_region"):
+        AnalysisSettings(follow_region=(1.0, 0.0, 0.0, 1.0))
 
 
 def test_reinsertion_ends_a_segment():

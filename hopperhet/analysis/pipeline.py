@@ -99,7 +99,13 @@ def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
     v_f, _ = flow.flow_velocity(vel, vel_ok, in_a)
     del vel, vel_ok
     steps = flow.flow_subtracted_steps(traj.positions, traj.times, v_f)
-    ok = flow.step_ok(present, reinserted, in_a, v_f)
+    follow = settings.follow_region
+    if follow is not None and not (follow[0] <= region[0] and follow[1] >= region[1] and follow[2] <= region[2]
+                                   and follow[3] >= region[3]):
+        raise AnalysisError(f"follow_region {tuple(follow)} does not contain the analysis region {tuple(region)}",
+                            option="follow_region")
+    in_follow = in_a if follow is None else in_region(traj.positions, follow) & present
+    ok = flow.step_ok(present, reinserted, in_follow, v_f)
     ends = flow.segment_ends(ok)
     origins = build_origins(in_a, ends, traj.positions, origin_frames(traj.n_frames, settings.stride))
     if origins.n_items == 0:

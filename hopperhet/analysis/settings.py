@@ -100,6 +100,11 @@ class AnalysisSettings:
       start >= 1 (m2 is normalised at l = 1; xi integrates from the first l).
     * ``region`` (x0, x1, y0, y1) or None: A; None = the file's region, else
       :func:`hopperhet.analysis.region.region_from_flow`.
+    * ``follow_region`` (x0, x1, y0, y1) or None: where a disk that starts in A is followed;
+      None = A itself (MODEL.md: a disk is censored when it leaves A).  A larger rectangle
+      (it must contain A) censors fewer disks: in a flowing region, disks near A's downstream
+      edge leave it soon, so with follow = A only their fast ones reach large r, which puts a
+      height gradient into tau_R (an *option*, not the paper's rule).
     * ``stride``: time origins t0 every ``stride`` frames (frame 0, stride, ... < F - 1).
     * ``velocity_source``: "auto" (recorded if present, else finite differences),
       "recorded" or "finite_difference".
@@ -120,6 +125,7 @@ class AnalysisSettings:
     r_grid: Grid = (0.05, 1.5, 0.05)
     l_grid: Grid | None = None
     region: tuple[float, float, float, float] | None = None
+    follow_region: tuple[float, float, float, float] | None = None
     stride: int = 10
     velocity_source: str = "auto"
     n_blocks: int = 5
@@ -146,6 +152,13 @@ class AnalysisSettings:
                 set_("region", validate_region(self.region))
             except ValueError as exc:
                 raise SettingsError("region", self.region, f"x0 < x1, y0 < y1, finite ({exc})") from None
+        if self.follow_region is not None:
+            from .region import validate_region
+
+            try:
+                set_("follow_region", validate_region(self.follow_region))
+            except ValueError as exc:
+                raise SettingsError("follow_region", self.follow_region, f"x0 < x1, y0 < y1, finite ({exc})") from None
         _int("stride", self.stride, 1, 10**9)
         if self.velocity_source not in ("auto", "recorded", "finite_difference"):
             raise SettingsError("velocity_source", self.velocity_source, "auto, recorded or finite_difference")
@@ -199,7 +212,7 @@ class AnalysisSettings:
         for key in data:
             if key not in known:
                 raise SettingsError(key, data[key], f"a known setting: {', '.join(sorted(known))}")
-        for key in ("r_grid", "l_grid", "region", "slow_band", "fast_band", "map_l", "fit_short", "fit_long"):
+        for key in ("r_grid", "l_grid", "region", "follow_region", "slow_band", "fast_band", "map_l", "fit_short", "fit_long"):
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
         return cls(**data)
