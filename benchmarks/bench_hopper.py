@@ -9,7 +9,8 @@ Each run is a fresh child process (its own Taichi runtime, so peak memory is its
 2. the engine's kernels are compiled first on a throw-away simulation of the same scene
    (timed as ``compile_s``), so the run's wall time and event rate exclude compilation;
 3. :func:`hopperhet.simulation.run_simulation` writes the run file; recorded are the wall
-   time, events popped and events per second, simulated time per wall second, the peak
+   time and the process CPU time (a shared machine inflates the first, not the second),
+   events popped and events per second and per CPU second, simulated time per wall second, the peak
    resident memory (``ru_maxrss``), the run file's size, and the run's own flow measurement
    (v_f, Q) against the target.
 
@@ -49,7 +50,9 @@ def child(vf: float, total_time: float, discard_time: float, out_path: str, thre
     warm.engine.synchronise(0.0)
     del warm
     t_compiled = time.perf_counter()
+    cpu0 = time.process_time()
     summary = run_simulation(cfg, out_path, overwrite=True, threads=threads)
+    cpu_run = time.process_time() - cpu0
     t_end = time.perf_counter()
     d = summary.to_dict()
     flow = d.get("flow", {})
@@ -58,7 +61,9 @@ def child(vf: float, total_time: float, discard_time: float, out_path: str, thre
         "discard_time": discard_time, "frames": d["frames"],
         "wall_s": {"import": t_import - t0, "compile": t_compiled - t_import, "run": summary.wall_seconds,
                    "total": t_end - t0},
+        "cpu_s": {"run": cpu_run},
         "events_total": d["events_total"], "events_per_second": d["events_per_second"],
+        "events_per_cpu_second": d["events_total"] / cpu_run if cpu_run > 0 else None,
         "events_per_time_unit": d["events_total"] / total_time,
         "time_units_per_wall_second": total_time / summary.wall_seconds,
         "events": d["events"],
