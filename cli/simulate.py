@@ -150,7 +150,7 @@ def _print_summary(s) -> None:
         f"wrote {d['output']}: t = {d['time']:g}, {d['frames']} snapshots",
         f"events: {d['events_total']:,} popped ({', '.join(f'{k} {v:,}' for k, v in ev.items() if v)})",
         f"collisions + wall hits: {d['collisions']:,}; {d['events_per_second'] / 1e6:.3f} M events/s over "
-        f"{d['wall_seconds']:.1f} s",
+        f"{d['wall_seconds']:.1f} s (after {d['compile_seconds']:.1f} s compiling)",
         f"energy: kinetic {d['energy']['kinetic']:.6g}, potential {d['energy']['potential']:.6g}, "
         f"dissipated {d['energy']['dissipated']:.6g}",
         f"deepest overlap: {max(d['deepest_overlap'], 0.0):.3g}",

@@ -76,6 +76,8 @@ class RunSummary:
     deepest_overlap: float
     clogged: bool = False
     extra: dict = field(default_factory=dict)
+    events_run: int = -1  #: events this call processed (a resumed run counts only its own); -1: events_total
+    compile_seconds: float = 0.0  #: compiling the event loop before the timed run (not in wall_seconds)
 
     @property
     def collisions(self) -> int:
@@ -84,12 +86,16 @@ class RunSummary:
 
     @property
     def events_per_second(self) -> float:
-        return self.events_total / self.wall_seconds if self.wall_seconds > 0 else 0.0
+        """Events this call processed per second of its run (compilation excluded)."""
+        n = self.events_total if self.events_run < 0 else self.events_run
+        return n / self.wall_seconds if self.wall_seconds > 0 else 0.0
 
     def to_dict(self) -> dict:
         return {"output": self.output, "time": self.time, "frames": self.frames, "events": self.events,
                 "events_total": self.events_total, "collisions": self.collisions,
                 "wall_seconds": self.wall_seconds, "events_per_second": self.events_per_second,
+                "events_run": self.events_total if self.events_run < 0 else self.events_run,
+                "compile_seconds": self.compile_seconds,
                 "energy": {"kinetic": self.energy[0], "potential": self.energy[1], "dissipated": self.energy[2]},
                 "deepest_overlap": self.deepest_overlap, "clogged": self.clogged, **self.extra}
 
@@ -371,6 +377,10 @@ def _drive(sim: Simulation, runner: _Runner, k_first: int) -> RunSummary:
     cfg = sim.config
     n_sync = cfg.run.n_sync
     clogged = False
+    t0 = _time.perf_counter()
+    sim.engine.run(0.0, 0)  # compiles (or loads) the event loop; runs nothing
+    compile_seconds = _time.perf_counter() - t0
+    runner.t_wall0 = _time.perf_counter()
     try:
         for k in range(k_first, n_sync + 1):
             info = sim.advance(k, runner.on_batch) if k > 0 else sim.engine.synchronise(0.0)
@@ -393,7 +403,8 @@ def _drive(sim: Simulation, runner: _Runner, k_first: int) -> RunSummary:
     return RunSummary(output=str(runner.file.path), time=cfg.run.sync_time(sim.k), frames=runner.file.n_frames,
                       events=fr_counts, events_total=sum(fr_counts[k] for k in ("pair", "wall", "corner", "cell",
                                                                                   "outlet", "stale")),
-                      wall_seconds=_time.perf_counter() - runner.t_wall0,
+                      wall_seconds=_time.perf_counter() - runner.t_wall0, events_run=runner.events,
+                      compile_seconds=compile_seconds,
                       energy=(kin, pot, float(e.dissipated[None])), deepest_overlap=sim.deepest, clogged=clogged)
 
 

@@ -477,3 +477,18 @@ def test_sub_ulp_approach_at_contact(taichi_runtime):
     e.load(pos, vel, 0.0)
     off = drive(e, Outcome("sub_ulp_pair_no_guard", SHORT, 2, 10_000), budget_s=30.0, t_stop=1.0)
     assert off.error_code == ev.ERR_ZENO, off.error
+
+
+def test_cell_overflow_stops_with_a_clear_error_naming_the_cell(taichi_runtime):
+    """Two disks in one cell of capacity 1: a clear stop that names the disk, the cell and the
+    remedy, never a lost disk."""
+    from hopperhet.engine import events as ev
+    from hopperhet.engine.engine import EngineError
+    from hopperhet.geometry import box_geometry
+
+    e = _engine(box_geometry(10.0, 10.0), np.array([0.5, 0.1]), gravity=0.0, cell_capacity=1)
+    with pytest.raises(EngineError) as info:
+        e.load(np.array([[0.5, 0.5], [1.0, 1.0]]), np.zeros((2, 2)), 0.0)
+    assert info.value.code == ev.ERR_CELL_OVERFLOW
+    text = str(info.value)
+    assert "cell 0 (column 0, row 0)" in text and "cell_capacity" in text and "partner" not in text

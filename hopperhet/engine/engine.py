@@ -579,7 +579,7 @@ class EventEngine:
                                     cell_remove(i)
                                     present[i] = 0
                                     if try_insert(i, t) == 0:
-                                        queue[(q_head[None] + q_len[None]) % N] = i
+                                        queue[ti.cast((q_head[None] + q_len[None]) % N, ti.i32)] = i
                                         q_len[None] += 1
                     n += 1
                     for k in range(2):
@@ -612,11 +612,11 @@ class EventEngine:
                 for _ in range(1):
                     m = q_len[None]
                     for _k in range(m):
-                        i = queue[q_head[None] % N]
+                        i = queue[ti.cast(q_head[None] % N, ti.i32)]
                         q_head[None] += 1
                         q_len[None] -= 1
                         if try_insert(i, t) == 0:
-                            queue[(q_head[None] + q_len[None]) % N] = i
+                            queue[ti.cast((q_head[None] + q_len[None]) % N, ti.i32)] = i
                             q_len[None] += 1
 
         @ti.kernel
@@ -773,8 +773,12 @@ class EventEngine:
             return
         code, i, j, kind = (int(x) for x in st)
         disks = [i] + ([j] if kind == ev.PAIR and j >= 0 else [])
-        msg = (f"engine stopped at t = {self.clock[None]!r}: {ev.STATUS_TEXT.get(code, 'unknown fault')} "
-               f"(disk {i}, event kind {ev.NAMES.get(kind, kind)}, partner {j})")
+        if code == ev.ERR_CELL_OVERFLOW:  # j is the full cell (fail(ERR_CELL_OVERFLOW, disk, cell, 0))
+            where = (f"disk {i} entering cell {j} (column {j % self.ncx}, row {j // self.ncx}), already holding "
+                     f"{self.cap} disks: raise cell_capacity")
+        else:
+            where = f"disk {i}, event kind {ev.NAMES.get(kind, kind)}, partner {j}"
+        msg = f"engine stopped at t = {self.clock[None]!r}: {ev.STATUS_TEXT.get(code, 'unknown fault')} ({where})"
         raise EngineError(code, msg, self.dump(disks))
 
     def dump(self, disks: list[int]) -> dict:
