@@ -16,7 +16,7 @@ from typing import Optional
 import typer
 
 _OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region", "stride": "--stride",
-                 "follow_region": "--follow-region"}
+                 "follow_region": "--follow-region", "origin_end_margin": "--origin-end-margin"}
 
 
 def analyze(
@@ -33,6 +33,9 @@ def analyze(
                                                 help="Follow disks that start in A inside this larger rectangle "
                                                      "(default: A itself, as the paper; fewer censored disks)."),
     stride: int = typer.Option(10, "--stride", help="Time origins every STRIDE frames (>= 1)."),
+    origin_end_margin: float = typer.Option(0.0, "--origin-end-margin", metavar="T",
+                                            help="No time origin in the last T time units (default 0, the paper's "
+                                                 "rule; end-of-record censoring biases tau_R low there)."),
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for the kernels (>= 1)."),
     group: Optional[str] = typer.Option(None, "--group", help="Particles group, if the file has several."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
@@ -50,7 +53,7 @@ def analyze(
                 raise typer.BadParameter(f"{p} exists; pass --overwrite to replace it", param_hint="'-o' / '--output'")
     if threads is not None and threads < 1:
         raise typer.BadParameter(f"{threads} is not allowed: expected an integer >= 1", param_hint="'--threads'")
-    settings = _settings(r_grid, l_grid, region, stride, follow_region)
+    settings = _settings(r_grid, l_grid, region, stride, follow_region, origin_end_margin)
 
     from hopperhet.analysis import AnalysisError, TrajectoryError, load_trajectory, run_analysis
     from hopperhet.analysis.results import save_results, summary_json, write_summary
@@ -85,11 +88,11 @@ def analyze(
             "there, so r_c and xi* are bounds, not a peak; widen --r-grid to look further", err=True)
 
 
-def _settings(r_grid, l_grid, region, stride, follow_region=None):
+def _settings(r_grid, l_grid, region, stride, follow_region=None, origin_end_margin=0.0):
     from hopperhet.analysis import AnalysisSettings, SettingsError, parse_grid, parse_region
 
     try:
-        kwargs = {"stride": stride}
+        kwargs = {"stride": stride, "origin_end_margin": origin_end_margin}
         if r_grid is not None:
             kwargs["r_grid"] = parse_grid(r_grid, "r_grid")
         if l_grid is not None:
@@ -102,7 +105,7 @@ def _settings(r_grid, l_grid, region, stride, follow_region=None):
     except SettingsError as exc:
         option = _OPTION_NAMES.get(exc.option, exc.option)
         given = {"r_grid": r_grid, "l_grid": l_grid, "region": region, "stride": stride,
-                 "follow_region": follow_region}.get(exc.option, exc.value)
+                 "follow_region": follow_region, "origin_end_margin": origin_end_margin}.get(exc.option, exc.value)
         raise typer.BadParameter(f"{given!r} is not allowed: expected {exc.allowed}",
                                  param_hint=f"'{option}'") from None
 

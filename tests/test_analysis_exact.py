@@ -117,6 +117,23 @@ def test_follow_region_follows_a_disk_beyond_a_but_takes_origins_in_a():
         AnalysisSettings(follow_region=(1.0, 0.0, 0.0, 1.0))
 
 
+def test_origin_end_margin_drops_the_last_origins():
+    """origin_end_margin keeps only origins at least that long before the record's end; too large
+    a margin is refused by name."""
+    traj = planted_domains(side=12, domain=4, n_frames=100, seed=7)
+    t_end = float(traj.times[-1])
+    base = run_analysis(traj, AnalysisSettings(stride=5, r_grid=(0.05, 0.5, 0.05)))
+    cut = run_analysis(traj, AnalysisSettings(stride=5, r_grid=(0.05, 0.5, 0.05), origin_end_margin=2.0))
+    t0 = np.asarray(traj.times)[cut.t0_frames]
+    assert t0.max() <= t_end - 2.0 and cut.n_t0 < base.n_t0
+    np.testing.assert_array_equal(cut.t0_frames, base.t0_frames[: cut.n_t0])
+    np.testing.assert_array_equal(cut.tau_mean, base.tau_mean[: cut.n_t0])  # the kept origins are unchanged
+    with pytest.raises(AnalysisError, match="origin_end_margin"):
+        run_analysis(traj, AnalysisSettings(stride=5, origin_end_margin=10 * t_end))
+    with pytest.raises(SettingsError, match="origin_end_margin"):
+        AnalysisSettings(origin_end_margin=-1.0)
+
+
 def test_reinsertion_ends_a_segment():
     """A disk re-inserted mid-record is followed only up to the jump; the jump is no motion."""
     n_frames, dt = 20, 0.1

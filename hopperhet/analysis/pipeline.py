@@ -107,7 +107,13 @@ def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
     in_follow = in_a if follow is None else in_region(traj.positions, follow) & present
     ok = flow.step_ok(present, reinserted, in_follow, v_f)
     ends = flow.segment_ends(ok)
-    origins = build_origins(in_a, ends, traj.positions, origin_frames(traj.n_frames, settings.stride))
+    t0_frames = origin_frames(traj.n_frames, settings.stride)
+    if settings.origin_end_margin > 0.0:
+        t0_frames = t0_frames[np.asarray(traj.times)[t0_frames] <= traj.times[-1] - settings.origin_end_margin]
+        if t0_frames.size == 0:
+            raise AnalysisError(f"origin_end_margin = {settings.origin_end_margin:g} leaves no time origin in a "
+                                f"record of {traj.times[-1] - traj.times[0]:g} time units", option="origin_end_margin")
+    origins = build_origins(in_a, ends, traj.positions, t0_frames)
     if origins.n_items == 0:
         raise AnalysisError(f"no disk is present in the region {region} at any time origin", option="region")
     return Prepared(region, region_source, v_f, steps, origins, ok)

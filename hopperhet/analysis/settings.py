@@ -106,6 +106,11 @@ class AnalysisSettings:
       edge leave it soon, so with follow = A only their fast ones reach large r, which puts a
       height gradient into tau_R (an *option*, not the paper's rule).
     * ``stride``: time origins t0 every ``stride`` frames (frame 0, stride, ... < F - 1).
+    * ``origin_end_margin``: no time origin later than t_end - margin (time units; default 0,
+      the paper's rule).  Disks that have not reached r when the record ends are censored, so
+      origins near the end keep only their fast disks and bias tau_R low (about 14% for 25
+      recorded time units, 1.4% for 100: benchmarks/bench_error.py); a margin of a few
+      tau_R removes that at the cost of fewer origins.
     * ``velocity_source``: "auto" (recorded if present, else finite differences),
       "recorded" or "finite_difference".
     * ``n_blocks``: contiguous blocks of t0 for the jackknife error bars (>= 2).
@@ -127,6 +132,7 @@ class AnalysisSettings:
     region: tuple[float, float, float, float] | None = None
     follow_region: tuple[float, float, float, float] | None = None
     stride: int = 10
+    origin_end_margin: float = 0.0
     velocity_source: str = "auto"
     n_blocks: int = 5
     slow_band: tuple[float, float] = (0.8, 1.2)
@@ -160,6 +166,10 @@ class AnalysisSettings:
             except ValueError as exc:
                 raise SettingsError("follow_region", self.follow_region, f"x0 < x1, y0 < y1, finite ({exc})") from None
         _int("stride", self.stride, 1, 10**9)
+        m = self.origin_end_margin
+        if isinstance(m, bool) or not isinstance(m, (int, float, np.integer, np.floating)) or not 0.0 <= m < math.inf:
+            raise SettingsError("origin_end_margin", m, "a finite number of time units >= 0")
+        set_("origin_end_margin", float(m))
         if self.velocity_source not in ("auto", "recorded", "finite_difference"):
             raise SettingsError("velocity_source", self.velocity_source, "auto, recorded or finite_difference")
         _int("n_blocks", self.n_blocks, 2, 10**6)
