@@ -143,6 +143,19 @@ def test_frame_slice_with_step_breaks_segments_over_gaps(tmp_path):
     assert traj.reinserted.sum() == 2
 
 
+def test_select_frames_in_memory_equals_selecting_on_load(tmp_path):
+    path = write_run(tmp_path / "run.h5")
+    full, loaded = load_trajectory(path), load_trajectory(path, frames=slice(0, None, 2))
+    picked = full.select_frames(slice(0, None, 2))
+    for name in ("positions", "times", "present", "reinserted", "velocities"):
+        a, b = getattr(picked, name), getattr(loaded, name)
+        assert (a is None and b is None) or np.array_equal(a, b), name
+    assert picked.region == full.region
+    assert (picked.diameters is None and full.diameters is None) or np.array_equal(picked.diameters, full.diameters)
+    with pytest.raises(TrajectoryError, match="forward"):
+        full.select_frames(slice(None, None, -1))
+
+
 # ----------------------------------------------------------------------------- Trajectory validation
 def good(**changes):
     base = dict(positions=np.zeros((4, 3, 2)), times=np.arange(4.0))

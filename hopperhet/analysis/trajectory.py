@@ -144,6 +144,16 @@ class Trajectory:
             return np.zeros((self.n_frames, self.n_disks), bool)
         return self.reinserted
 
+    def select_frames(self, frames: slice) -> "Trajectory":
+        """The frames ``frames`` (a forward slice: ``slice(0, None, k)`` samples every k-th
+        snapshot, dt_snap -> k dt_snap).  A disk re-inserted or absent at any skipped frame
+        is marked re-inserted at the next kept one, so a subsampled record never counts a
+        re-insertion as motion (the same rule as ``load_trajectory(..., frames=...)``)."""
+        positions, times, present, reinserted, velocities = _select_frames(
+            frames, self.positions, self.times, self.present, self.reinserted, self.velocities)
+        return dataclasses.replace(self, positions=positions, times=times, present=present, reinserted=reinserted,
+                                   velocities=velocities)
+
     def replace(self, **changes) -> "Trajectory":
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
