@@ -84,6 +84,15 @@ def test_outside_a_git_work_tree_is_unknown(tmp_path):
         "commit": "unknown", "dirty": "unknown"}
 
 
+def test_an_installed_copy_reports_the_commit_it_was_built_from(tmp_path):
+    package = tmp_path / "site-packages" / "hopperhet"
+    package.mkdir(parents=True)
+    (package / "_build_revision.json").write_text('{"commit": "abc123", "dirty": false}')
+    assert provenance.source_revision(package) == {"commit": "abc123", "dirty": False, "recorded": "at install"}
+    (package / "_build_revision.json").write_text("not json")
+    assert provenance.source_revision(package) == {"commit": "unknown", "dirty": "unknown"}
+
+
 @pytest.mark.skipif(shutil.which("git") is None, reason="git is not installed")
 def test_git_commit_and_dirty_flag(tmp_path):
     def git(*args):

@@ -96,17 +96,30 @@ def source_revision(directory: Path) -> dict:
     """Git commit of the work tree holding ``directory`` and whether it has local changes.
 
     {"commit": sha or "unknown", "dirty": bool or "unknown"}; "unknown" outside a git work tree,
-    for an installed copy (site-packages), without git, or in a repository with no commit yet
-    (then "dirty" still says whether files differ from an empty tree).
+    without git, or in a repository with no commit yet (then "dirty" still says whether files
+    differ from an empty tree).  An installed copy (site-packages) reports the commit it was
+    built from, recorded by setup.py, with ``"recorded": "at install"``, or "unknown".
     """
     unknown = {"commit": UNKNOWN, "dirty": UNKNOWN}
     if any(part in ("site-packages", "dist-packages") for part in directory.parts):
-        return unknown
+        return _installed_revision(directory) or unknown
     if _git(directory, "rev-parse", "--is-inside-work-tree") != "true":
         return unknown
     status = _git(directory, "status", "--porcelain")
     return {"commit": _git(directory, "rev-parse", "--verify", "--quiet", "HEAD") or UNKNOWN,
             "dirty": UNKNOWN if status is None else bool(status)}
+
+
+def _installed_revision(directory: Path) -> dict | None:
+    """The commit an installed copy was built from (``_build_revision.json``, written by
+    setup.py's build step), marked ``"recorded": "at install"``; None if absent or unreadable."""
+    import json
+
+    try:
+        info = json.loads((directory / "_build_revision.json").read_text(encoding="utf-8"))
+        return {"commit": str(info["commit"]), "dirty": info["dirty"], "recorded": "at install"}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _git(directory: Path, *args: str) -> str | None:
