@@ -69,16 +69,21 @@ def test_translating_lattice_has_no_flow_subtracted_motion():
     np.testing.assert_allclose(res.v_f, np.broadcast_to([0.7, -1.3], res.v_f.shape), atol=1e-12)
 
 
-def test_disk_leaving_region_is_censored():
-    """A disk that leaves A before moving r is censored; the same disk in a big A is not."""
+def _runner_in_a_narrow_region():
+    """A 4 x 4 lattice at rest but for disk 0, which runs along +x at speed 1 and leaves
+    A = (-0.5, 1, -0.5, 4.5) after about one time unit; and the r grid 0.5, 1.0, 1.5."""
     n_frames, dt = 30, 0.1
     times = dt * np.arange(n_frames)
     start = lattice(4, 1.2)
     vel = np.zeros((n_frames, len(start), 2))
-    vel[:, 0, 0] = 1.0  # disk 0 runs along +x at speed 1
+    vel[:, 0, 0] = 1.0
     pos = start[None] + np.cumsum(vel * dt, axis=0) - vel[:1] * dt
-    r_grid = (0.5, 1.5, 0.5)
-    small = Trajectory(positions=pos, times=times, velocities=vel, region=(-0.5, 1.0, -0.5, 4.5))
+    return Trajectory(positions=pos, times=times, velocities=vel, region=(-0.5, 1.0, -0.5, 4.5)), (0.5, 1.5, 0.5)
+
+
+def test_disk_leaving_region_is_censored():
+    """A disk that leaves A before moving r is censored; the same disk in a big A is not."""
+    small, r_grid = _runner_in_a_narrow_region()
     big = small.replace(region=(-0.5, 100.0, -0.5, 4.5))
     _, tau_small, _ = item_tau(small, AnalysisSettings(stride=29, r_grid=r_grid))
     prep, tau_big, _ = item_tau(big, AnalysisSettings(stride=29, r_grid=r_grid))
@@ -93,14 +98,7 @@ def test_disk_leaving_region_is_censored():
 def test_follow_region_follows_a_disk_beyond_a_but_takes_origins_in_a():
     """With follow_region larger than A the disk that leaves A is followed on (not censored);
     follow_region = A is the default; one that does not contain A is refused."""
-    n_frames, dt = 30, 0.1
-    times = dt * np.arange(n_frames)
-    start = lattice(4, 1.2)
-    vel = np.zeros((n_frames, len(start), 2))
-    vel[:, 0, 0] = 1.0  # disk 0 runs along +x at speed 1
-    pos = start[None] + np.cumsum(vel * dt, axis=0) - vel[:1] * dt
-    r_grid = (0.5, 1.5, 0.5)
-    small = Trajectory(positions=pos, times=times, velocities=vel, region=(-0.5, 1.0, -0.5, 4.5))
+    small, r_grid = _runner_in_a_narrow_region()
     base = AnalysisSettings(stride=29, r_grid=r_grid)
     follow = AnalysisSettings(stride=29, r_grid=r_grid, follow_region=(-0.5, 100.0, -0.5, 4.5))
     same = AnalysisSettings(stride=29, r_grid=r_grid, follow_region=(-0.5, 1.0, -0.5, 4.5))
