@@ -37,7 +37,7 @@ def test_fields_present_and_json_serialisable():
     assert prov["assumed_parameters"] == ASSUMED
     assert prov["python"] == ".".join(map(str, sys.version_info[:3]))
     assert {"processor", "cpu_count"} <= set(prov["machine"])
-    assert set(prov["source"]) == {"commit", "dirty"}
+    assert {"commit", "dirty"} <= set(prov["source"]) <= {"commit", "dirty", "recorded"}  # recorded: an installed copy
     assert len(prov["config_sha256"]) == 64
     start = datetime.fromisoformat(prov["start_time"])
     assert start.utcoffset() == timezone.utc.utcoffset(None)
