@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hopperhet.analysis.region import longest_true_run
+
 Region = tuple[float, float, float, float]
 
 
@@ -175,17 +177,13 @@ def region_velocity(positions: np.ndarray, velocities: np.ndarray, present: np.n
     v_f(t) = mean of v_i(t) over the disks i present with centres in the closed rectangle
     ``region`` = (x0, x1, y0, y1) at frame t.
     """
+    from hopperhet.analysis.flow import flow_velocity
+
     x0, x1, y0, y1 = region
     with np.errstate(invalid="ignore"):
         x, y = positions[..., 0], positions[..., 1]
-        use = np.asarray(present, bool) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
-        use &= np.all(np.isfinite(velocities), axis=-1)
-    count = use.sum(axis=1)
-    total = np.where(use[..., None], velocities, 0.0).sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        v_f = total / count[:, None]
-    v_f[count == 0] = np.nan
-    return v_f, count
+        inside = np.asarray(present, bool) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+    return flow_velocity(velocities, np.all(np.isfinite(velocities), axis=-1), inside)
 
 
 # --------------------------------------------------------------------------- region A
@@ -301,15 +299,7 @@ def _best_rows(fields: FlowFields, cols, rows_ok, tolerance, min_samples):
         raise ValueError(f"no net flow in the channel (median <v_y> = {v_ref:g})")
     dev = np.abs(vy_r - v_ref) / abs(v_ref)
     ok = cand & (dev <= tolerance)
-    best, start = (0, 0), None
-    for k in range(len(ok) + 1):
-        if k < len(ok) and ok[k]:
-            start = k if start is None else start
-        elif start is not None:
-            if k - start > best[1] - best[0]:
-                best = (start, k)
-            start = None
-    r0, r1 = best
+    r0, r1 = longest_true_run(ok)
     if r1 == r0:
         return None
     v_ref = float(np.median(vy_r[r0:r1]))

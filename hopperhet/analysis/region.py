@@ -14,6 +14,19 @@ import numpy as np
 Region = tuple[float, float, float, float]
 
 
+
+def longest_true_run(ok: np.ndarray) -> tuple[int, int]:
+    """(lo, hi): the first longest run of True in the 1D ``ok``, as ok[lo:hi]; (0, 0) if none."""
+    best, start = (0, 0), None
+    for k in range(len(ok) + 1):
+        if k < len(ok) and ok[k]:
+            start = k if start is None else start
+        elif start is not None:
+            if k - start > best[1] - best[0]:
+                best = (start, k)
+            start = None
+    return best
+
 def validate_region(region) -> Region:
     """Return ``region`` as a float 4-tuple (x0, x1, y0, y1); ValueError unless x0 < x1, y0 < y1, finite."""
     try:
@@ -115,15 +128,7 @@ def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np
     v_ref = float(np.median(vy[ok]))
     if abs(v_ref) > 1e-12 * (x1 - x0):
         ok &= np.abs(vy - v_ref) <= tolerance * abs(v_ref)
-    best, start = (0, 0), None
-    for k in range(n_bins + 1):
-        if k < n_bins and ok[k]:
-            start = k if start is None else start
-        elif start is not None:
-            if k - start > best[1] - best[0]:
-                best = (start, k)
-            start = None
-    lo, hi = best
+    lo, hi = longest_true_run(ok)
     if hi - lo == 0:
         raise ValueError("no bin with uniform time-averaged v_y found")
     if hi - lo >= 4:
