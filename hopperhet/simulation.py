@@ -113,16 +113,19 @@ class Simulation:
         self.engine = _engine_for(self, self.scene.spec)
         self.k = 0
         self.deepest = -math.inf
+        self._surface_input = None  # (k, pos, present) of the last frame, read by insertion_surface
 
     @property
     def n(self) -> int:
         return self.engine.n
 
     def start(self) -> None:
+        self._surface_input = None
         self.engine.load(self.scene.pos, self.scene.vel, 0.0)
         self.k = 0
 
     def restore(self, state: dict, k: int) -> None:
+        self._surface_input = None
         self.engine.set_state(state)
         self.k = int(k)
 
@@ -156,10 +159,16 @@ class Simulation:
         from hopperhet.flow import free_surface
 
         e, g = self.engine, self.scene.geometry
-        y = free_surface(e.pos.to_numpy(), e.present.to_numpy() != 0, self.scene.diameter, g.lo[0], g.hi[0])
+        k = int(round(t / self.config.run.dt_snap))
+        held = self._surface_input
+        if held is not None and held[0] == k:  # frame() read this synchronisation's state already
+            pos, present = held[1], held[2]
+        else:  # a restored or freshly loaded state
+            pos, present = e.pos.to_numpy(), e.present.to_numpy()
+        self._surface_input = None
+        y = free_surface(pos, present != 0, self.scene.diameter, g.lo[0], g.hi[0])
         if not math.isfinite(y):
             return None
-        k = int(round(t / self.config.run.dt_snap))
         u = float(rng.uniform(self.config.run.seed, STREAM_INSERT_LINE, np.array([k]))[0])
         return y + u * self.config.hopper.insert_band * float(np.max(self.scene.diameter))
 
@@ -181,17 +190,20 @@ class Simulation:
     def frame(self) -> dict:
         """Arrays of the current synchronised state (absent disks' positions are NaN)."""
         e = self.engine
-        pos, vel, present = e.pos.to_numpy(), e.vel.to_numpy(), e.present.to_numpy()
+        fr = e.take_frame()
+        pos, vel, present = fr["pos"], fr["vel"], fr["present"]
+        from hopperhet.scenes import total_energy
+
+        here = (present != 0)[:, None]
+        kin, pot = total_energy(self.scene, np.where(here, pos, 0.0), np.where(here, vel, 0.0), present,
+                                self.config.gravity)
+        self._surface_input = (self.k, pos.copy(), present.copy())  # insertion_surface reads it at this sync
         gone = present == 0
         pos[gone] = np.nan
         vel[gone] = np.nan
-        coll, reins = e.take_since_counters()
-        from hopperhet.scenes import total_energy
-
-        kin, pot = total_energy(self.scene, np.nan_to_num(pos), np.nan_to_num(vel), present, self.config.gravity)
-        return {"pos": pos, "vel": vel, "present": present, "collisions": coll, "reinsertions": reins,
-                "kinetic": kin, "potential": pot, "dissipated": float(e.dissipated[None]),
-                "counts": e.counts.to_numpy(), "queue": int(e.q_len[None])}
+        fr.update(kinetic=kin, potential=pot, dissipated=float(e.dissipated[None]), counts=e.counts.to_numpy(),
+                  queue=int(e.q_len[None]))
+        return fr
 
 
 # --------------------------------------------------------------------------- compiled engines

@@ -381,19 +381,25 @@ class EventEngine:
                             best = tw
                             kind = ev.WALL
                             partner = w
+                # the same bound for corners and the outlet line, squared and with a margin, so it
+                # only skips what the exact tests would reject too (no sqrt for the far ones)
+                reach_m = reach + R + 1e-9 * (1.0 + reach + R)
                 for k in ti.static(range(NC)):
-                    tmax = ti.min(best, par[iHOR])
-                    tc = corner_contact_time(r, v, R, corner_p[k], G, tmax)
-                    if tc < best:
-                        best = tc
-                        kind = ev.CORNER
-                        partner = k
+                    d0 = r - corner_p[k]
+                    if d0.dot(d0) <= reach_m * reach_m:
+                        tmax = ti.min(best, par[iHOR])
+                        tc = corner_contact_time(r, v, R, corner_p[k], G, tmax)
+                        if tc < best:
+                            best = tc
+                            kind = ev.CORNER
+                            partner = k
                 if ti.static(OUTLET):
-                    to = line_crossing_time(r[1], v[1], par[iOY], G)
-                    if to < best:
-                        best = to
-                        kind = ev.OUTLET
-                        partner = 0
+                    if r[1] - par[iOY] <= reach_m:
+                        to = line_crossing_time(r[1], v[1], par[iOY], G)
+                        if to < best:
+                            best = to
+                            kind = ev.OUTLET
+                            partner = 0
                 for dy in ti.static(range(-1, 2)):
                     ny = cy + dy
                     if 0 <= ny < NCY:
@@ -669,7 +675,22 @@ class EventEngine:
                     for k in ti.static(range(NC)):
                         ti.atomic_max(scan[0], radius[i] - (p - corner_p[k]).norm())
 
+        @ti.kernel
+        def export_frame(p_out: ti.types.ndarray(), v_out: ti.types.ndarray(), present_out: ti.types.ndarray(),
+                         coll_out: ti.types.ndarray(), reins_out: ti.types.ndarray()):
+            """Copy the synchronised per-disk state out and reset the since-counters (one launch)."""
+            for i in range(N):
+                for d in ti.static(range(2)):
+                    p_out[i, d] = pos[i][d]
+                    v_out[i, d] = vel[i][d]
+                present_out[i] = present[i]
+                coll_out[i] = coll_since[i]
+                reins_out[i] = reins_since[i]
+                coll_since[i] = 0
+                reins_since[i] = 0
+
         self._run_events = run_events
+        self._export_frame = export_frame
         self._advance_all = advance_all
         self._prepare_cells = prepare_cells
         self._predict_all = predict_all
@@ -726,13 +747,12 @@ class EventEngine:
 
     def prepare(self, t: float) -> None:
         """Rebuild cells (and retry the queue), predict every disk, rebuild the calendar."""
-        self._scan_state()  # surface height for re-insertion comes from this scan
-        surface = float(self.scan[2])
-        if math.isfinite(surface):
-            self.par[self.SURFACE] = surface
-        if self.surface_source is not None:
-            y = self.surface_source(t)
-            if y is not None:
+        if self.features.outlet:  # only re-insertion reads the surface
+            y = self.surface_source(t) if self.surface_source is not None else None
+            if y is None:  # the highest present centre, from a scan of the state
+                self._scan_state()
+                y = float(self.scan[2])
+            if math.isfinite(y):
                 self.par[self.SURFACE] = y
         self._prepare_cells(t)
         self._check_status()
@@ -756,16 +776,19 @@ class EventEngine:
         self._advance_all(float(t))
         self.clock[None] = float(t)
         self._scan_state()
-        if self.scan[1] != 0.0:
+        scan = self.scan.to_numpy()
+        if scan[1] != 0.0:
             raise EngineError(ev.ERR_NAN, "NaN in positions or velocities at synchronisation", self.dump([]))
-        return {"overlap": float(self.scan[0]), "surface": float(self.scan[2])}
+        return {"overlap": float(scan[0]), "surface": float(scan[2])}
 
-    def take_since_counters(self) :
-        """Per-disk collisions and re-insertions since the last call (then reset)."""
-        c, r = self.coll_since.to_numpy(), self.reins_since.to_numpy()
-        self.coll_since.fill(0)
-        self.reins_since.fill(0)
-        return c, r
+    def take_frame(self) -> dict:
+        """The synchronised state for a snapshot, read in one launch: pos, vel [N, 2], present [N]
+        i32, and the per-disk collisions and re-insertions since the previous call (then reset)."""
+        n = self.n
+        out = {"pos": np.empty((n, 2)), "vel": np.empty((n, 2)), "present": np.empty(n, np.int32),
+               "collisions": np.empty(n, np.int64), "reinsertions": np.empty(n, np.int32)}
+        self._export_frame(out["pos"], out["vel"], out["present"], out["collisions"], out["reinsertions"])
+        return out
 
     def _check_status(self) -> None:
         st = self.status.to_numpy()
