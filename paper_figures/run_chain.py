@@ -5,10 +5,11 @@
 
 Steps (each a ``hopperhet`` command run with subprocess; ``--dry-run`` only prints them):
 
-1. sweep: one ``hopperhet simulate --scene hopper --vf V --set run.seed=S ... -o
-   DIR/runs/vf<V>_seed<S>.h5`` per flow velocity V and seed S (a loop over ``simulate``;
-   ``hopperhet sweep`` can replace it once its interface is settled); the short mode sets
-   the opening D (``--set hopper.opening=D``, files D<D>_seed<S>.h5) instead of ``--vf``;
+1. sweep: one ``hopperhet sweep -o DIR/runs --vf 0.45,1.13,2.05 --seeds 1,2,3 --set ...``
+   (files ``DIR/runs/vf<V>_seed<S>.h5``), which runs the scenes in parallel on the local
+   cores (or a dask cluster, as ``hopperhet sweep`` chooses), skips the finished runs and
+   resumes the killed ones; the short mode sweeps the opening D (``--openings 6,12``, files
+   ``D<D>_seed<S>.h5``) instead of ``--vf``;
 2. analyze: ``hopperhet analyze DIR/runs/X.h5 -o DIR/results/X.h5`` per run;
 3. figures: ``hopperhet figures DIR/results/*.h5 -o DIR/figures`` (with ``--movie``: the
    movie of the first run at the slowest v_f as well);
@@ -21,15 +22,16 @@ Modes:
 
 * ``--short``: a smoke test of the chain in a few minutes: tiny scenes (N = 200, total
   time 30, the first 10 discarded), openings D = 6 and 12 (two flow velocities; no --vf,
-  whose calibration is for N = 1000 and may not be shipped yet), two seeds each.  Its
-  numbers mean nothing physically (200 disks do not fill the channel densely).
+  whose calibration is for N = 1000), two seeds each.  Its numbers mean nothing
+  physically (200 disks do not fill the channel densely).
 * ``--paper``: the paper's protocol: N = 1000, total time 1000, the first 500 discarded,
   v_f = 0.45, 1.13 and 2.05 (``--vf``: D from the shipped calibration), seeds 1, 2, 3.
 
-A step whose output file exists is skipped (so an interrupted chain resumes where it
-stopped) unless ``--overwrite``, which reruns it and passes ``--overwrite`` on; the figures
-and the report are always remade.  The chain stops at the first failing command, with its
-exit status.
+Rerunning the chain redoes only what is missing: the sweep skips finished runs, and an
+analysis is skipped when its results file is newer than its run file.  ``--overwrite``
+redoes every analysis (passing ``--overwrite`` on) but never deletes a run: move a run
+file away to have the sweep make it again.  The figures and the report are always remade.
+The chain stops at the first failing command, with its exit status.
 """
 from __future__ import annotations
 
@@ -40,23 +42,34 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-#: Per mode: the flows (file stem, the simulate options that set the flow velocity), the
-#: seeds and the --set overrides of every run.
+#: Per mode: the sweep options that set the flows (with the file stem of each flow, as
+#: ``hopperhet sweep`` names its runs), the seeds and the --set overrides of every run.
 MODES = {
-    "short": dict(flows=(("D6", ("--set", "hopper.opening=6")), ("D12", ("--set", "hopper.opening=12"))),
-                  seeds=(1, 2), sets=("particles.n=200", "run.total_time=30", "run.discard_time=10")),
-    "paper": dict(flows=tuple((f"vf{v:.2f}", ("--vf", f"{v:g}")) for v in (0.45, 1.13, 2.05)),
-                  seeds=(1, 2, 3), sets=("particles.n=1000", "run.total_time=1000", "run.discard_time=500")),
+    "short": dict(sweep=("--openings", "6,12"), flows=("D6", "D12"), seeds=(1, 2),
+                  sets=("particles.n=200", "run.total_time=30", "run.discard_time=10")),
+    "paper": dict(sweep=("--vf", "0.45,1.13,2.05"), flows=("vf0.45", "vf1.13", "vf2.05"), seeds=(1, 2, 3),
+                  sets=("particles.n=1000", "run.total_time=1000", "run.discard_time=500")),
 }
 
 
 @dataclass(frozen=True)
 class Step:
-    """One command of the chain and the file it makes (None: figures or report, always run)."""
+    """One command of the chain, the file it makes and the file that file is made from.
+
+    ``output`` None: always run (the sweep, which skips finished runs itself; figures;
+    report).  Otherwise the step is skipped while ``output`` exists and is newer than
+    ``source``."""
 
     stage: str
     argv: tuple[str, ...]
     output: Path | None
+    source: Path | None = None
+
+    def up_to_date(self) -> bool:
+        if self.output is None or not self.output.exists():
+            return False
+        return self.source is None or (self.source.exists()
+                                       and self.output.stat().st_mtime >= self.source.stat().st_mtime)
 
 
 #: The report script beside this one.
@@ -84,18 +97,18 @@ def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = Fal
     exe = list(hopperhet or hopperhet_command())
     again = ["--overwrite"] if overwrite else []
     runs, results, figures = workdir / "runs", workdir / "results", workdir / "figures"
-    steps, result_files = [], []
-    for flow, flow_args in cfg["flows"]:
+    sets = [a for s in cfg["sets"] for a in ("--set", s)]
+    steps = [Step("sweep", tuple(exe + ["sweep", "-o", str(runs), *cfg["sweep"],
+                                        "--seeds", ",".join(map(str, cfg["seeds"])), *sets, "--quiet"]), None)]
+    run_files, result_files = [], []
+    for flow in cfg["flows"]:
         for seed in cfg["seeds"]:
             stem = f"{flow}_seed{seed}"
             run, res = runs / f"{stem}.h5", results / f"{stem}.h5"
-            sets = [a for s in (*cfg["sets"], f"run.seed={seed}") for a in ("--set", s)]
-            steps.append(Step("simulate", tuple(exe + ["simulate", "--scene", "hopper", *flow_args, *sets,
-                                                       "-o", str(run), *again]), run))
-            steps.append(Step("analyze", tuple(exe + ["analyze", str(run), "-o", str(res), *again]), res))
+            steps.append(Step("analyze", tuple(exe + ["analyze", str(run), "-o", str(res), *again]), res, run))
+            run_files.append(run)
             result_files.append(res)
-    first_run, first_res = steps[0].output, steps[1].output
-    extra = ["--movie", str(first_run), "--movie-results", str(first_res)] if movie else []
+    extra = ["--movie", str(run_files[0]), "--movie-results", str(result_files[0])] if movie else []
     steps.append(Step("figures", tuple(exe + ["figures", *map(str, result_files), "-o", str(figures),
                                               "--overwrite", *extra]), None))
     report_args = [sys.executable, str(REPORT_SCRIPT), *map(str, result_files), "--figures", str(figures),
@@ -109,11 +122,11 @@ def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = Fal
 
 
 def run(steps: list[Step], *, dry_run: bool, overwrite: bool) -> int:
-    """Run the steps in order; skip one whose output exists unless ``overwrite``."""
+    """Run the steps in order; skip one that is up to date unless ``overwrite``."""
     for step in steps:
         line = shlex.join(step.argv)
-        if step.output is not None and step.output.exists() and not overwrite:
-            print(f"# {step.stage}: {step.output} exists, skipped\n# {line}", flush=True)
+        if not overwrite and step.up_to_date():
+            print(f"# {step.stage}: {step.output} is up to date, skipped\n# {line}", flush=True)
             continue
         print(line, flush=True)
         if dry_run:
@@ -135,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workdir", type=Path, default=None, help="folder for runs/, results/, figures/ "
                         "(default: out/chain-<mode>)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
-    parser.add_argument("--overwrite", action="store_true", help="rerun steps whose output exists")
+    parser.add_argument("--overwrite", action="store_true", help="redo every analysis (runs are never deleted)")
     parser.add_argument("--movie", action="store_true", help="also make the movie of the first run")
     parser.add_argument("--report", type=Path, default=None, help="the report file (default: DIR/REPORT.md)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)

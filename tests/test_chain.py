@@ -41,3 +41,47 @@ def test_short_chain_makes_runs_results_figures_and_report(tmp_path):
     assert "| # | quantity | v_f | paper [ref] | hopperhet | criterion | verdict |" in text
     assert "[png](figures/fig4.png)" in text and "missing" not in text.split("## Figures", 1)[1]
     assert "report.py " in done.stdout.splitlines()[-2]  # the last step (its output: the report's path)
+
+
+def _load_chain():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_chain", REPO / "paper_figures" / "run_chain.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["run_chain"] = module  # its dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_paper_plan_is_one_sweep_then_an_analysis_per_run(tmp_path):
+    chain = _load_chain()
+    steps = chain.plan("paper", tmp_path, hopperhet=["hh"])
+    sweep = steps[0]
+    assert sweep.stage == "sweep" and sweep.output is None
+    argv = list(sweep.argv)
+    assert argv[:4] == ["hh", "sweep", "-o", str(tmp_path / "runs")]
+    assert argv[argv.index("--vf") + 1] == "0.45,1.13,2.05" and argv[argv.index("--seeds") + 1] == "1,2,3"
+    for s in ("particles.n=1000", "run.total_time=1000", "run.discard_time=500"):
+        assert s in argv
+    analyses = [s for s in steps if s.stage == "analyze"]
+    names = [s.output.name for s in analyses]
+    assert names == [f"vf{v}_seed{k}.h5" for v in ("0.45", "1.13", "2.05") for k in (1, 2, 3)]
+    assert all(s.source == tmp_path / "runs" / s.output.name for s in analyses)
+    assert [s.stage for s in steps[-2:]] == ["figures", "report"]
+
+
+def test_analysis_is_redone_when_its_run_is_newer(tmp_path):
+    chain = _load_chain()
+    step = [s for s in chain.plan("short", tmp_path, hopperhet=["hh"]) if s.stage == "analyze"][0]
+    assert not step.up_to_date()  # nothing there
+    step.source.parent.mkdir(parents=True)
+    step.output.parent.mkdir(parents=True)
+    step.source.write_bytes(b"run")
+    step.output.write_bytes(b"results")
+    os.utime(step.source, (1000.0, 1000.0))
+    os.utime(step.output, (2000.0, 2000.0))
+    assert step.up_to_date()
+    os.utime(step.source, (3000.0, 3000.0))  # the sweep resumed or remade the run
+    assert not step.up_to_date()
+    # the sweep step is never skipped: it skips finished runs itself
+    assert not chain.plan("short", tmp_path, hopperhet=["hh"])[0].up_to_date()
