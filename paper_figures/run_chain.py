@@ -1,7 +1,7 @@
 """The whole chain, sweep -> analyze -> figures, through the ``hopperhet`` command line.
 
-    python paper_figures/run_chain.py --short [--dry-run] [--workdir DIR] [--overwrite] [--movie] [--report PATH]
-    python paper_figures/run_chain.py --paper [--dry-run] [--workdir DIR] [--overwrite] [--movie] [--report PATH]
+    python paper_figures/run_chain.py --short [--dry-run] [--workdir DIR] [--overwrite] [--movie [--movie-frames N]] [--report PATH]
+    python paper_figures/run_chain.py --paper [--dry-run] [--workdir DIR] [--overwrite] [--movie [--movie-frames N]] [--report PATH]
 
 Steps (each a ``hopperhet`` command run with subprocess; ``--dry-run`` only prints them):
 
@@ -87,7 +87,7 @@ def hopperhet_command() -> list[str]:
     return [found] if found else [sys.executable, "-c", "from hopperhet.cli.app import main; main()"]
 
 
-def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = False,
+def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = False, movie_frames: int | None = None,
          hopperhet: list[str] | None = None, report: Path | None = None,
          invoked_by: str | None = None) -> list[Step]:
     """Every command of the chain in order (see the module docstring).  ``report`` is the
@@ -109,6 +109,8 @@ def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = Fal
             run_files.append(run)
             result_files.append(res)
     extra = ["--movie", str(run_files[0]), "--movie-results", str(result_files[0])] if movie else []
+    if movie and movie_frames is not None:
+        extra += ["--movie-frames", str(movie_frames)]
     steps.append(Step("figures", tuple(exe + ["figures", *map(str, result_files), "-o", str(figures),
                                               "--overwrite", *extra]), None))
     report_args = [sys.executable, str(REPORT_SCRIPT), *map(str, result_files), "--figures", str(figures),
@@ -150,12 +152,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     parser.add_argument("--overwrite", action="store_true", help="redo every analysis (runs are never deleted)")
     parser.add_argument("--movie", action="store_true", help="also make the movie of the first run")
+    parser.add_argument("--movie-frames", type=int, default=None, metavar="N",
+                        help="frames of the movie (hopperhet figures' default when not given)")
     parser.add_argument("--report", type=Path, default=None, help="the report file (default: DIR/REPORT.md)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     workdir = args.workdir or Path("out") / f"chain-{args.mode}"
     command = shlex.join(["python", "paper_figures/run_chain.py", *(sys.argv[1:] if argv is None else argv)])
-    steps = plan(args.mode, workdir, overwrite=args.overwrite, movie=args.movie, report=args.report,
-                 invoked_by=command)
+    steps = plan(args.mode, workdir, overwrite=args.overwrite, movie=args.movie, movie_frames=args.movie_frames,
+                 report=args.report, invoked_by=command)
     return run(steps, dry_run=args.dry_run, overwrite=args.overwrite)
 
 
