@@ -12,17 +12,28 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 CHAIN_TIMEOUT_S = 900  # a safety net: the chain takes about a minute, a few on a busy machine
 STEMS = ("D6_seed1", "D6_seed2", "D12_seed1", "D12_seed2")
 
 
-def test_short_chain_makes_runs_results_figures_and_report(tmp_path):
-    work = tmp_path / "chain"
-    env = dict(os.environ, HOPPERHET_THREADS="1", HDF5_USE_FILE_LOCKING="FALSE")
+ENV = dict(os.environ, HOPPERHET_THREADS="1", HDF5_USE_FILE_LOCKING="FALSE")
+
+
+@pytest.fixture(scope="module")
+def short_chain(tmp_path_factory):
+    """The short chain run once: (its work folder, the finished process)."""
+    work = tmp_path_factory.mktemp("chain") / "chain"
     done = subprocess.run([sys.executable, str(REPO / "paper_figures" / "run_chain.py"), "--short", "--workdir",
-                           str(work)], env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True,
+                           str(work)], env=ENV, cwd=tempfile.gettempdir(), capture_output=True, text=True,
                           timeout=CHAIN_TIMEOUT_S)
+    return work, done
+
+
+def test_short_chain_makes_runs_results_figures_and_report(short_chain):
+    work, done = short_chain
     assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:])
     for stem in STEMS:
         for folder in ("runs", "results"):
@@ -41,6 +52,34 @@ def test_short_chain_makes_runs_results_figures_and_report(tmp_path):
     assert "| # | quantity | v_f | paper [ref] | hopperhet | criterion | verdict |" in text
     assert "[png](figures/fig4.png)" in text and "missing" not in text.split("## Figures", 1)[1]
     assert "report.py " in done.stdout.splitlines()[-2]  # the last step (its output: the report's path)
+
+
+def test_run_length_benchmark_on_the_chains_runs(short_chain, tmp_path):
+    """benchmarks/bench_length_paper.py (made for the paper chain's runs) on the short chain's runs."""
+    import json
+
+    work, done = short_chain
+    assert done.returncode == 0
+    out = tmp_path / "length.json"
+    runs = [str(work / "runs" / f"{stem}.h5") for stem in STEMS]
+    bench = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_length_paper.py"), *runs,
+                            "--lengths", "10,20", "--output", str(out)], env=ENV, cwd=tempfile.gettempdir(),
+                           capture_output=True, text=True, timeout=CHAIN_TIMEOUT_S)
+    assert bench.returncode == 0, bench.stderr[-3000:]
+    record = json.loads(out.read_text())
+    assert out.with_suffix(".png").is_file()
+    groups = {round(g["opening"]): g for g in record["groups"]}
+    assert sorted(groups) == [6, 12]  # one group per opening, its two seeds
+    for g in groups.values():
+        assert sorted(f["seed"] for f in g["files"]) == [1, 2]
+        rows = g["study"]["rows"]
+        assert [r["length"] for r in rows] == [10.0, 20.0] and all(r["n_runs"] == 2 for r in rows)
+        assert g["study"]["per_run"][0]["frames"] == 201  # T = 10 at dt_snap = 0.05
+    # a length beyond the record is refused with the file named
+    bad = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_length_paper.py"), runs[0],
+                          "--lengths", "40", "--output", str(tmp_path / "bad.json")], env=ENV,
+                         cwd=tempfile.gettempdir(), capture_output=True, text=True, timeout=120)
+    assert bad.returncode != 0 and "longer than" in bad.stderr and "D6_seed1.h5" in bad.stderr
 
 
 def _load_chain():
