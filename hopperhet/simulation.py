@@ -481,17 +481,30 @@ def resume_simulation(output, *, extend_to: float | None = None, threads: int | 
         return summary
 
 
-def is_complete(path) -> bool:
-    """True if ``path`` is a run file whose last checkpoint is at its configured end."""
-    try:
-        from hopperhet.io.h5md import TrajectoryFile
+def stored_state(path) -> tuple[SimulationConfig, int | None]:
+    """A run file's configuration and the synchronisation index k of its current checkpoint
+    (None: no checkpoint).  Reads the file only, so its modification time stays and it may be
+    read-only."""
+    import h5py
 
-        config = read_config(path)
-        with TrajectoryFile.open_append(path) as f:
-            _, attrs, _ = f.read_checkpoint()
-        return int(attrs["k"]) >= config.run.n_sync
+    from hopperhet.io.h5md import CheckpointError, TrajectoryFile
+
+    config = read_config(path)
+    with h5py.File(path, "r") as h5:
+        try:
+            _, attrs, _ = TrajectoryFile(h5).read_checkpoint()
+        except CheckpointError:
+            return config, None
+    return config, int(attrs["k"])
+
+
+def is_complete(path) -> bool:
+    """True if ``path`` is a run file whose last checkpoint is at its configured end (read only)."""
+    try:
+        config, k = stored_state(path)
     except Exception:  # noqa: BLE001 - any unreadable file is incomplete
         return False
+    return k is not None and k >= config.run.n_sync
 
 
 # --------------------------------------------------------------------------- flow analysis

@@ -182,32 +182,17 @@ class RunStatus:
 def is_finished(run: PlannedRun) -> bool:
     """True if ``run.output`` is a complete run file of exactly ``run.config`` (it will be skipped).
 
-    Reads the file only (unlike :func:`hopperhet.simulation.is_complete`, which opens it for
-    appending), so a finished file keeps its modification time and may be read-only.
+    Reads the file only, so a finished file keeps its modification time and may be read-only.
     """
+    from hopperhet.simulation import stored_state
+
     if not run.output.exists():
         return False
     try:
-        stored, k = _stored_state(run.output)
+        stored, k = stored_state(run.output)
     except Exception:  # noqa: BLE001 - unreadable: not finished
         return False
     return stored == run.config and k is not None and k >= stored.run.n_sync
-
-
-def _stored_state(path: Path) -> tuple[SimulationConfig, int | None]:
-    """A run file's configuration and the sync index k of its checkpoint (None: no checkpoint)."""
-    import h5py
-
-    from hopperhet.io.h5md import CheckpointError, TrajectoryFile
-    from hopperhet.simulation import read_config
-
-    stored = read_config(path)
-    with h5py.File(path, "r") as h5:
-        try:
-            _, attrs, _ = TrajectoryFile(h5).read_checkpoint()
-        except CheckpointError:
-            return stored, None
-    return stored, int(attrs["k"])
 
 
 def plan_record(plan: SweepPlan, statuses: Mapping[str, RunStatus] | None = None, backend: str | None = None) -> dict:
@@ -355,13 +340,14 @@ def run_in_process(config_toml: str, output: str, *, threads: int = 1) -> dict:
 def _action(config: SimulationConfig, path: Path) -> tuple[str, float | None]:
     """What to do with ``path``: (skipped | done | resumed | extended | rerun, extend_to)."""
     from hopperhet.io.h5md import is_h5md
+    from hopperhet.simulation import stored_state
 
     if not path.exists():
         return "done", None
     if not is_h5md(path):
         return "rerun", None
     try:
-        stored, k = _stored_state(path)
+        stored, k = stored_state(path)
     except Exception:  # noqa: BLE001 - a run file without its configuration: start again
         return "rerun", None
     if k is None:

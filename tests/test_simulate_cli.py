@@ -35,6 +35,29 @@ def box_run(tmp_path_factory):
     return out, result
 
 
+def test_completeness_check_reads_only(box_run, tmp_path):
+    """is_complete on a finished file: no write (mtime kept), and it works on a read-only copy."""
+    import os
+    import shutil
+    import stat
+
+    from hopperhet.simulation import is_complete, stored_state
+
+    out, result = box_run
+    assert result.exit_code == 0, _error(result)
+    copy = tmp_path / "ro.h5"
+    shutil.copyfile(out, copy)
+    os.utime(copy, (1000.0, 1000.0))
+    copy.chmod(stat.S_IRUSR)
+    try:
+        assert is_complete(copy)
+        config, k = stored_state(copy)
+        assert k == config.run.n_sync
+        assert copy.stat().st_mtime == 1000.0
+    finally:
+        copy.chmod(stat.S_IRUSR | stat.S_IWUSR)
+
+
 def test_box_run_writes_a_valid_file(box_run):
     from hopperhet.analysis import load_trajectory
     from hopperhet.io.h5md import is_h5md
