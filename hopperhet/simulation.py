@@ -207,26 +207,16 @@ class Simulation:
 
 
 # --------------------------------------------------------------------------- compiled engines
-#: EngineSpec fields that the engine only loads into fields (``EventEngine._load_constants``);
-#: every other field, the disk count, the largest radius and the grid extent are baked into
-#: the compiled kernels and make up the compile key.
-_RUNTIME_SPEC_FIELDS = frozenset({"geometry", "radius", "mass", "seed", "gravity", "mu", "mu_wall",
-                                  "wall_normal_restitution", "v_cut", "v_min_wall", "v_min_pair", "p_reflect", "insert_height"})
 _ENGINE_POOL: dict = {}  # compile key -> (EventEngine, weakref to the Simulation that uses it)
 _POOL_RUNTIME: list = [None]
 
 
 def _compile_key(spec):
-    import dataclasses
-
+    """The engine's compile key plus the Taichi thread count (None: not hashable, not pooled)."""
+    from hopperhet.engine.engine import EventEngine
     from hopperhet.runtime import taichi_threads
 
-    g = spec.geometry
-    parts = [spec.features, len(spec.radius), float(np.max(spec.radius)), tuple(g.lo), tuple(g.hi), taichi_threads()]
-    for f in dataclasses.fields(spec):
-        if f.name not in _RUNTIME_SPEC_FIELDS:
-            parts.append((f.name, getattr(spec, f.name)))
-    key = tuple(parts)
+    key = (EventEngine.compile_key(spec), taichi_threads())
     try:
         hash(key)
     except TypeError:
@@ -257,10 +247,9 @@ def _engine_for(owner: "Simulation", spec):
         _POOL_RUNTIME[0] = runtime
     key = _compile_key(spec)
     held = _ENGINE_POOL.get(key) if key is not None else None
-    if held is not None and held[1]() is None and hasattr(held[0], "_load_constants"):
+    if held is not None and held[1]() is None:
         engine = held[0]
-        engine.spec = spec
-        engine._load_constants()
+        engine.rebind(spec)
     else:
         from hopperhet.engine.engine import EventEngine
 

@@ -99,3 +99,21 @@ def test_resting_disk_with_guard_keeps_bouncing(taichi_runtime):
     sim.engine.synchronise(0.01)
     y = sim.engine.pos.to_numpy()[0, 1]
     assert 0.5 - 1e-12 <= y <= 0.5 + 1e-12  # bounce height v_min^2 / 2g = 5e-13
+
+
+def test_rebind_takes_runtime_constants_and_refuses_other_kernels(taichi_runtime):
+    """A compiled engine re-bound to a spec that differs only in runtime constants runs it
+    (the pool of compiled engines relies on this); any compiled-in difference is refused."""
+    import dataclasses
+
+    cfg = _box("particles.n=2", "particles.fraction_small=1", "box.width=10", "box.height=10")
+    sim = Simulation(cfg)
+    e = sim.engine
+    spec = e.spec
+    e.rebind(dataclasses.replace(spec, mu=0.5, seed=7))
+    assert e.par[e.MU] == 0.5 and e.seed[None] == 7
+    with pytest.raises(ValueError, match="RUNTIME_FIELDS"):
+        e.rebind(dataclasses.replace(spec, cell_capacity=spec.cell_capacity + 1))
+    with pytest.raises(ValueError, match="RUNTIME_FIELDS"):
+        e.rebind(dataclasses.replace(spec, mu=1.0, mu_wall=1.0))  # the elastic kernel has no inelastic branch
+    assert e.spec.mu == 0.5  # a refused spec leaves the engine as it was

@@ -114,6 +114,32 @@ class EventEngine:
     #: synchronised state and t, so that resumed runs stay bitwise.
     surface_source: Optional[Callable[[float], Optional[float]]] = None
 
+    #: EngineSpec fields that are only loaded into fields (:meth:`_load_constants`); every other
+    #: field, the features, the disk count, the largest radius and the box extent are baked into
+    #: the compiled kernels (:meth:`compile_key`).
+    RUNTIME_FIELDS = frozenset({"geometry", "radius", "mass", "seed", "gravity", "mu", "mu_wall",
+                                "wall_normal_restitution", "v_cut", "v_min_wall", "v_min_pair", "p_reflect",
+                                "insert_height"})
+
+    @classmethod
+    def compile_key(cls, spec: EngineSpec) -> tuple:
+        """What the compiled kernels depend on: two specs with equal keys can share them."""
+        import dataclasses
+
+        g = spec.geometry
+        parts = [spec.features, len(spec.radius), float(np.max(spec.radius)), tuple(g.lo), tuple(g.hi)]
+        parts += [(f.name, getattr(spec, f.name)) for f in dataclasses.fields(spec) if f.name not in cls.RUNTIME_FIELDS]
+        return tuple(parts)
+
+    def rebind(self, spec: EngineSpec) -> None:
+        """Run ``spec`` on these compiled kernels (Taichi compiles every new engine anew, tens of
+        seconds): loads its constants; the state then comes from :meth:`load` or :meth:`set_state`
+        as for a new engine.  ValueError if ``spec`` needs other kernels."""
+        if self.compile_key(spec) != self.compile_key(self.spec):
+            raise ValueError("rebind: the spec differs from the compiled one outside EventEngine.RUNTIME_FIELDS")
+        self.spec = spec
+        self._load_constants()
+
     def __init__(self, spec: EngineSpec):
         self.spec = spec
         self.features = spec.features
