@@ -212,15 +212,41 @@ def test_paper_figure_script_and_chain_dry_run(result_files, tmp_path):
                            "--workdir", str(tmp_path / "chain")], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
-    assert len(lines) == 2 * 4 + 2 and not (tmp_path / "chain").exists()
-    assert " simulate --scene hopper --set hopper.opening=6 --set particles.n=200 --set run.total_time=30 " \
-        in lines[0]
-    assert "--set run.discard_time=10 --set run.seed=1 -o" in lines[0] and lines[0].endswith("runs/D6_seed1.h5")
-    assert " analyze " in lines[1] and lines[1].endswith("results/D6_seed1.h5")
+    assert len(lines) == 1 + 4 + 2 and not (tmp_path / "chain").exists()
+    assert " sweep -o " in lines[0] and " --openings 6,12 --seeds 1,2 " in lines[0]
+    assert "--set particles.n=200 --set run.total_time=30 --set run.discard_time=10" in lines[0]
+    assert lines[0].split(" -o ")[1].split()[0].endswith("chain/runs")
+    assert " analyze " in lines[1] and "runs/D6_seed1.h5 -o " in lines[1] and lines[1].endswith("results/D6_seed1.h5")
     assert " figures " in lines[-2] and lines[-2].count("results/D") == 4
     assert "report.py " in lines[-1] and lines[-1].count("results/D") == 4 and "--smoke-test" in lines[-1]
     paper = subprocess.run([sys.executable, str(REPO / "paper_figures" / "run_chain.py"), "--paper", "--dry-run",
                             "--workdir", str(tmp_path / "paper")], capture_output=True, text=True, timeout=60)
     lines = paper.stdout.splitlines()
-    assert paper.returncode == 0 and len(lines) == 2 * 9 + 2 and "--smoke-test" not in lines[-1]
-    assert sum(" --vf 1.13 " in x and "run.total_time=1000" in x for x in lines) == 3
+    assert paper.returncode == 0 and len(lines) == 1 + 9 + 2 and "--smoke-test" not in lines[-1]
+    assert " sweep " in lines[0] and " --vf 0.45,1.13,2.05 --seeds 1,2,3 " in lines[0]
+    assert "run.total_time=1000" in lines[0]
+    assert sum(" analyze " in x and "vf1.13_seed" in x for x in lines) == 3
+
+
+def test_fig4_inset_and_legend_avoid_the_curves():
+    """A rising xi(r) (as the paper-length runs give) fills the upper right: the inset moves to
+    the upper left; a curve that leaves the upper right free keeps the inset there."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hopperhet.figures.correlation import _LEGEND_SPOTS, _points_in, place_inset_and_legend
+
+    r = np.linspace(0.05, 1.5, 30)
+    for xi, inset_expected in ((3.0 + 3.0 * r, (0.1, 0.6, 0.33, 0.36)),  # rising: upper right is full
+                               (np.full_like(r, 1.0), (0.64, 0.6, 0.33, 0.36))):  # flat and low: the paper's spot
+        fig, ax = plt.subplots()
+        ax.plot(r, xi)
+        if np.ptp(xi) == 0:
+            ax.set_ylim(0.0, 10.0)
+        box, legend = place_inset_and_legend(ax, r, xi)
+        assert box == inset_expected
+        assert _points_in(ax, r, xi, box) == 0
+        assert _points_in(ax, r, xi, _LEGEND_SPOTS[legend]) == 0
+        plt.close(fig)

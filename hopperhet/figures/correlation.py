@@ -28,6 +28,33 @@ def xi_curve(group) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     return r, mean, on_grid(group.results[0].r, group.results[0].xi_err, r), "block jackknife"
 
 
+#: Where fig. 4's inset may go (axes fraction: x0, y0, width, height) and the legend corner
+#: that is then left for the curves' labels.
+_INSET_SPOTS = (("upper right", (0.64, 0.6, 0.33, 0.36)), ("upper left", (0.1, 0.6, 0.33, 0.36)),
+                ("lower right", (0.64, 0.1, 0.33, 0.36)))
+_LEGEND_SPOTS = {"upper right": (0.6, 0.7, 0.4, 0.3), "upper left": (0.0, 0.7, 0.4, 0.3),
+                 "lower right": (0.6, 0.0, 0.4, 0.3), "lower left": (0.0, 0.0, 0.4, 0.3)}
+
+
+def _points_in(ax, x: np.ndarray, y: np.ndarray, box) -> int:
+    """How many of the data points (x, y) fall inside ``box`` (axes fraction x0, y0, w, h)."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    fx, fy = (x - x0) / (x1 - x0), (y - y0) / (y1 - y0)
+    bx, by, bw, bh = box
+    return int(np.sum((fx >= bx) & (fx <= bx + bw) & (fy >= by) & (fy <= by + bh)))
+
+
+def place_inset_and_legend(ax, x: np.ndarray, y: np.ndarray) -> tuple[tuple, str]:
+    """The inset box and the legend corner that hide the fewest data points (ties: the order of
+    :data:`_INSET_SPOTS`, the paper's layout first)."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    x, y = x[ok], y[ok]
+    ax.autoscale_view()
+    corner, box = min(_INSET_SPOTS, key=lambda s: _points_in(ax, x, y, s[1]))
+    legend = min((c for c in _LEGEND_SPOTS if c != corner), key=lambda c: _points_in(ax, x, y, _LEGEND_SPOTS[c]))
+    return box, legend
+
+
 def make_fig4(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     """Fig. 4: xi(r) for every v_f with error bars; inset r_c(v_f)."""
     groups = group_by_vf(results)
@@ -51,12 +78,15 @@ def make_fig4(results: Sequence[AnalysisResult], outdir) -> list[Path]:
         rows.append((g.v_f, g.v_f_err, comb.r_c, comb.r_c_err, comb.xi_star, comb.xi_star_err, g.n_runs))
     ax.set_xlabel(r"$r$ / $d_s$")
     ax.set_ylabel(r"$\xi(r) = \int_1^L m_2(r, l)\,dl$ / $d_s$")
-    ax.legend(fontsize=8, frameon=False, loc="lower right")
+    every_r = np.concatenate([data[f"g{k}_r"] for k in range(len(groups))]) if groups else np.zeros(0)
+    every_xi = np.concatenate([data[f"g{k}_xi"] for k in range(len(groups))]) if groups else np.zeros(0)
+    inset_box, legend_corner = place_inset_and_legend(ax, every_r, every_xi)
+    ax.legend(fontsize=8, frameon=False, loc=legend_corner)
     table = np.array(rows, dtype=np.float64).reshape(-1, 7)
     data.update(v_f=table[:, 0], v_f_err=table[:, 1], r_c=table[:, 2], r_c_err=table[:, 3], xi_star=table[:, 4],
                 xi_star_err=table[:, 5], n_runs=table[:, 6].astype(int))
 
-    inset = ax.inset_axes([0.64, 0.6, 0.33, 0.36])
+    inset = ax.inset_axes(list(inset_box))
     finite = np.isfinite(table[:, 0]) & np.isfinite(table[:, 2])
     inset.errorbar(table[finite, 0], table[finite, 2], xerr=np.nan_to_num(table[finite, 1]),
                    yerr=np.nan_to_num(table[finite, 3]), marker="s", ms=4, color="k", lw=1, capsize=2)
