@@ -210,7 +210,9 @@ class Run:
     Snapshots are written at t_k = k * dt_snap for t_k >= discard_time (MODEL.md).  Every
     snapshot time, recorded or not, is a synchronisation point, and the exact restart state is
     checkpointed every ``checkpoint_interval`` time units (rounded to whole snapshots; any value
-    up to dt_snap checkpoints every synchronisation) and at the end.
+    up to dt_snap checkpoints every synchronisation) and at the end.  ``cell_capacity`` is the
+    number of disks one cell of the engine's cell list holds (0: the most that hard disks can
+    pack into it, :func:`hopperhet.engine.engine.packing_capacity`); results do not depend on it.
     """
 
     total_time: float = 1000.0
@@ -220,6 +222,7 @@ class Run:
     batch_events: int = 200_000
     zeno_events: int = 100_000
     checkpoint_interval: float = 1.0
+    cell_capacity: int = 0
 
     def __post_init__(self):
         _coerce_floats(self)
@@ -230,6 +233,7 @@ class Run:
         _check_int("run.batch_events", self.batch_events, 1, 2**40)
         _check_int("run.zeno_events", self.zeno_events, 10, 2**40)
         _check_range("run.checkpoint_interval", self.checkpoint_interval, 0.0, 1e9)
+        _check_int("run.cell_capacity", self.cell_capacity, 0, 4096)
 
     @property
     def checkpoint_every(self) -> int:

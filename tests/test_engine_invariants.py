@@ -1,6 +1,10 @@
 """Long-run invariants of the event loop (short forms here; long forms behind -m long)."""
+import math
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hopperhet.config import SimulationConfig
 from hopperhet.engine import events as ev
@@ -117,3 +121,28 @@ def test_rebind_takes_runtime_constants_and_refuses_other_kernels(taichi_runtime
     with pytest.raises(ValueError, match="RUNTIME_FIELDS"):
         e.rebind(dataclasses.replace(spec, mu=1.0, mu_wall=1.0))  # the elastic kernel has no inelastic branch
     assert e.spec.mu == 0.5  # a refused spec leaves the engine as it was
+
+
+@settings(max_examples=60, deadline=None)
+@given(w=st.floats(1.0, 2.4), h=st.floats(1.0, 2.4), d=st.floats(0.5, 1.2), ox=st.floats(0.0, 1.0),
+       oy=st.floats(0.0, 1.0), angle=st.floats(0.0, math.pi / 3))
+def test_packing_capacity_holds_the_densest_packing(w, h, d, ox, oy, angle):
+    """A hexagonal packing of centres d apart (the densest), shifted and turned at random, never
+    puts more centres into one w x h cell than packing_capacity allows."""
+    from hopperhet.engine.engine import packing_capacity
+
+    cap = packing_capacity(w, h, d)
+    i, j = np.meshgrid(np.arange(-12, 13), np.arange(-12, 13))
+    p = np.stack([i + 0.5 * j, j * math.sqrt(3) / 2], axis=-1).reshape(-1, 2) * d
+    c, s = math.cos(angle), math.sin(angle)
+    p = p @ np.array([[c, -s], [s, c]]) + np.array([ox * w, oy * h])
+    cells = np.floor(p / np.array([w, h])).astype(int)
+    _, counts = np.unique(cells, axis=0, return_counts=True)
+    assert counts.max() <= cap
+
+
+def test_packing_capacity_of_the_paper_hopper_cell():
+    from hopperhet.engine.engine import packing_capacity
+
+    # W = 25 -> 20 columns of 1.25; small disks d = 1: (2.25^2) / (pi / 4) = 6.4 -> 6, plus one
+    assert packing_capacity(1.25, 1.25, 1.0) == 7

@@ -80,7 +80,7 @@ class EngineSpec:
     insert_height: float = 2.0
     keep_exit_velocity: bool = False
     seed: int = 1
-    cell_capacity: int = 16
+    cell_capacity: int = 0  # disks per cell; 0: packing_capacity of the cell
     insert_tries: int = 64
     zeno_events: int = 100_000
     inelastic: Optional[bool] = None
@@ -95,6 +95,19 @@ class EngineSpec:
         if self.general:
             return Features(True, True, len(g.walls), len(g.corners), g.outlet is not None)
         return Features(self.gravity != 0.0, bool(inel), len(g.walls), len(g.corners), g.outlet is not None)
+
+
+def packing_capacity(cell_w: float, cell_h: float, d_min: float) -> int:
+    """The most disk centres a cell_w x cell_h cell can hold: one more than the packing bound.
+
+    Centres of hard disks (diameter >= d_min) lie at least d_min apart, so disks of diameter
+    d_min around them are disjoint and inside the cell grown by d_min / 2 on every side:
+    N pi d_min^2 / 4 <= (cell_w + d_min)(cell_h + d_min).  d_min is taken 1e-6 smaller for
+    round-off overlaps.  A cell list no larger than it needs is faster for large N (fewer
+    cache lines per neighbour scan); a cell that still overflows stops the run with an error.
+    """
+    d = d_min * (1.0 - 1e-6)
+    return int(math.floor((cell_w + d) * (cell_h + d) / (0.25 * math.pi * d * d))) + 1
 
 
 def _next_pow2(n: int) -> int:
@@ -127,7 +140,8 @@ class EventEngine:
         import dataclasses
 
         g = spec.geometry
-        parts = [spec.features, len(spec.radius), float(np.max(spec.radius)), tuple(g.lo), tuple(g.hi)]
+        parts = [spec.features, len(spec.radius), float(np.max(spec.radius)), float(np.min(spec.radius)),
+                 tuple(g.lo), tuple(g.hi)]
         parts += [(f.name, getattr(spec, f.name)) for f in dataclasses.fields(spec) if f.name not in cls.RUNTIME_FIELDS]
         return tuple(parts)
 
@@ -154,7 +168,8 @@ class EventEngine:
         self.cell_w = width / self.ncx
         self.cell_h = height / self.ncy
         self.n_cells = self.ncx * self.ncy
-        self.cap = int(spec.cell_capacity)
+        d_min = 2.0 * float(np.min(spec.radius))
+        self.cap = int(spec.cell_capacity) or packing_capacity(self.cell_w, self.cell_h, d_min)
         self.P = _next_pow2(max(n, 2))
         self._allocate()
         self._load_constants()
@@ -824,7 +839,7 @@ class EventEngine:
         disks = [i] + ([j] if kind == ev.PAIR and j >= 0 else [])
         if code == ev.ERR_CELL_OVERFLOW:  # j is the full cell (fail(ERR_CELL_OVERFLOW, disk, cell, 0))
             where = (f"disk {i} entering cell {j} (column {j % self.ncx}, row {j // self.ncx}), already holding "
-                     f"{self.cap} disks: raise cell_capacity")
+                     f"{self.cap} disks: raise run.cell_capacity")
         else:
             where = f"disk {i}, event kind {ev.NAMES.get(kind, kind)}, partner {j}"
         msg = f"engine stopped at t = {self.clock[None]!r}: {ev.STATUS_TEXT.get(code, 'unknown fault')} ({where})"
