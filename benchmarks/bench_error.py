@@ -524,6 +524,44 @@ def _f(v, fmt):
     return "nan" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
 
 
+def length_table(L: dict, needed: dict) -> str:
+    """The run-length part of the tables: :func:`length_study`'s rows ``L`` and the lengths
+    ``needed`` (:func:`needed_lengths`) for target errors."""
+    e = L["r_c_at_grid_edge"]
+    out = [f"Run length: {len(L['seeds'])} seeds {L['seeds']} at dt_snap = {L['dt_snap']:g}, records truncated, "
+           f"origins every {L['origin_spacing']:g}; std over seeds (ddof 1), SE = std/sqrt(n), jk = mean of the "
+           f"runs' jackknife errors; r_c at the end of the r grid in {e['analyses']} of {e['of']} analyses",
+           "  rel std xi / tau: std over seeds / mean, median over the r grid; xi(0.5): at r = 0.5",
+           f"{'T':>5} {'n':>2} {'edge':>4} {'r_c mean':>8} {'std':>7} {'jk':>7} {'xi* mean':>8} {'std':>6} "
+           f"{'SE':>6} {'jk':>6} {'rel std xi':>10} {'xi(0.5)':>7} {'rel std tau':>11} {'anal. s':>7}"]
+    for r in L["rows"]:
+        x05 = r["xi_at_r"].get("0.5", {}).get("rel_std")
+        out.append(f"{r['length']:>5g} {r['n_runs']:>2d} {r['r_c_at_grid_edge']:>4d} {_f(r['r_c_mean'], '8.4f')} "
+                   f"{_f(r['r_c_std'], '7.4f')} {_f(r['r_c_jackknife_mean'], '7.4f')} {_f(r['xi_star_mean'], '8.3f')} "
+                   f"{_f(r['xi_star_std'], '6.3f')} {_f(r['xi_star_se'], '6.3f')} "
+                   f"{_f(r['xi_star_jackknife_mean'], '6.3f')} {_f(r['xi_rel_std_median_over_r'], '10.3f')} "
+                   f"{_f(x05, '7.3f')} {_f(r['tau_rel_std_median_over_r'], '11.3f')} {r['analysis_wall_s_mean']:>7.1f}")
+    out.append("  truncation bias (same seed, T against the longest record; mean over seeds): "
+               "tau_R(r) median over r / at r = 0.5, xi(r) median over r, xi*")
+    for r in L["rows"]:
+        b = r["bias_vs_longest"]
+        out.append(f"    T = {r['length']:>5g}: tau {_f(b['tau_rel_median_over_r'], '+.3f')} / "
+                   f"{_f(b['tau_rel_at_r'].get('0.5', {}).get('mean'), '+.3f')}, "
+                   f"xi {_f(b['xi_rel_median_over_r'], '+.3f')}, xi* {_f(b['xi_star_rel']['mean'], '+.3f')} "
+                   f"+- {_f(b['xi_star_rel']['se'], '.3f')}")
+    for q, f in L["fit_std_A_over_sqrtT"].items():
+        name = f"rel. std of {q.replace('_rel', '')}" if "_rel" in q else f"std({q})"
+        out.append(f"  {name} ~ {f['A_longest']:.4g} / sqrt(T) from T = {f['longest_length']:g} "
+                   f"({f['A']:.4g} / sqrt(T) fitted to all T; free log-log slope {_f(f['free_slope'], '.2f')})")
+    for q, items in needed.items():
+        name = f"rel. std of {q.replace('_rel', '')}" if "_rel" in q else f"std({q})"
+        out.append(f"  T for {name} = " + ", ".join(f"{i['target_std']:.3g}: {i['length']:.0f}" for i in items))
+    if not L.get("r_c_resolved"):
+        out.append("  r_c: not resolved (the maximum of xi(r) is at the end of the r grid), "
+                   "so no length is given for it")
+    return "\n".join(out)
+
+
 def tables(record: dict) -> str:
     s, L, c = record["sampling"], record["run_length"], record["cost"]
     ref = s["reference"]
@@ -544,38 +582,7 @@ def tables(record: dict) -> str:
                    f"{_f(r['r_c_abs_err'], '8.1e')} {_f(r['xi_star'], '7.3f')} "
                    f"{_f(r['xi_star_rel_err'], '8.1e')} {r['load_wall_s']:>6.1f} {r['analysis_wall_s']:>7.1f} "
                    f"{r['analysis_cpu_s']:>6.1f}")
-    e = L["r_c_at_grid_edge"]
-    out += ["", f"Run length: {len(L['seeds'])} seeds {L['seeds']} at dt_snap = {L['dt_snap']:g}, records truncated, "
-                f"origins every {L['origin_spacing']:g}; std over seeds (ddof 1), SE = std/sqrt(n), jk = mean of the "
-                f"runs' jackknife errors; r_c at the end of the r grid in {e['analyses']} of {e['of']} analyses",
-            "  rel std xi / tau: std over seeds / mean, median over the r grid; xi(0.5): at r = 0.5",
-            f"{'T':>5} {'n':>2} {'edge':>4} {'r_c mean':>8} {'std':>7} {'jk':>7} {'xi* mean':>8} {'std':>6} "
-            f"{'SE':>6} {'jk':>6} {'rel std xi':>10} {'xi(0.5)':>7} {'rel std tau':>11} {'anal. s':>7}"]
-    for r in L["rows"]:
-        x05 = r["xi_at_r"].get("0.5", {}).get("rel_std")
-        out.append(f"{r['length']:>5g} {r['n_runs']:>2d} {r['r_c_at_grid_edge']:>4d} {_f(r['r_c_mean'], '8.4f')} "
-                   f"{_f(r['r_c_std'], '7.4f')} {_f(r['r_c_jackknife_mean'], '7.4f')} {_f(r['xi_star_mean'], '8.3f')} "
-                   f"{_f(r['xi_star_std'], '6.3f')} {_f(r['xi_star_se'], '6.3f')} "
-                   f"{_f(r['xi_star_jackknife_mean'], '6.3f')} {_f(r['xi_rel_std_median_over_r'], '10.3f')} "
-                   f"{_f(x05, '7.3f')} {_f(r['tau_rel_std_median_over_r'], '11.3f')} {r['analysis_wall_s_mean']:>7.1f}")
-    out.append("  truncation bias (same seed, T against the longest record; mean over seeds): "
-               "tau_R(r) median over r / at r = 0.5, xi(r) median over r, xi*")
-    for r in L["rows"]:
-        b = r["bias_vs_longest"]
-        out.append(f"    T = {r['length']:>5g}: tau {_f(b['tau_rel_median_over_r'], '+.3f')} / "
-                   f"{_f(b['tau_rel_at_r'].get('0.5', {}).get('mean'), '+.3f')}, "
-                   f"xi {_f(b['xi_rel_median_over_r'], '+.3f')}, xi* {_f(b['xi_star_rel']['mean'], '+.3f')} "
-                   f"+- {_f(b['xi_star_rel']['se'], '.3f')}")
-    for q, f in L["fit_std_A_over_sqrtT"].items():
-        name = f"rel. std of {q.replace('_rel', '')}" if "_rel" in q else f"std({q})"
-        out.append(f"  {name} ~ {f['A_longest']:.4g} / sqrt(T) from T = {f['longest_length']:g} "
-                   f"({f['A']:.4g} / sqrt(T) fitted to all T; free log-log slope {_f(f['free_slope'], '.2f')})")
-    for q, items in record["needed_lengths"].items():
-        name = f"rel. std of {q.replace('_rel', '')}" if "_rel" in q else f"std({q})"
-        out.append(f"  T for {name} = " + ", ".join(f"{i['target_std']:.3g}: {i['length']:.0f}" for i in items))
-    if not L.get("r_c_resolved"):
-        out.append("  r_c: not resolved (the maximum of xi(r) is at the end of the r grid), "
-                   "so no length is given for it")
+    out += ["", *length_table(L, record["needed_lengths"]).splitlines()]
     out += ["", "Simulation cost (seconds; CPU = process time, wall depends on the machine's load)",
             f"{'dt_snap':>7} {'runs':>4} {'M ev/time':>9} {'warm-up CPU':>11} {'warm-up wall':>12} "
             f"{'CPU/rec. time':>13} {'wall/rec. time':>14} {'MB/rec. time':>12}"]

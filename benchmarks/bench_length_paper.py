@@ -25,7 +25,6 @@ spread against T beside A / sqrt(T)) beside it as PNG; the tables are printed.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -36,14 +35,6 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import bench_error  # noqa: E402  (the run-length study and its helpers)
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 22), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def describe(path: Path) -> dict:
@@ -58,29 +49,6 @@ def describe(path: Path) -> dict:
         region = tuple(float(v) for v in np.asarray(h5["parameters/analysis_region"][()]).ravel())
     return {"path": str(path), "seed": cfg.run.seed, "dt_snap": cfg.run.dt_snap, "opening": cfg.hopper.opening,
             "recorded": cfg.run.total_time - cfg.run.discard_time, "region": region}
-
-
-def group_table(study: dict) -> str:
-    """The run-length rows of one group (bench_error's columns)."""
-    out = [f"{'T':>6} {'n':>2} {'edge':>4} {'r_c mean':>8} {'std':>7} {'jk':>7} {'xi* mean':>8} {'std':>6} "
-           f"{'SE':>6} {'jk':>6} {'rel std xi':>10} {'rel std tau':>11} {'xi* bias':>8} {'anal. s':>7}"]
-    f = bench_error._f
-    for r in study["rows"]:
-        out.append(f"{r['length']:>6g} {r['n_runs']:>2d} {r['r_c_at_grid_edge']:>4d} {f(r['r_c_mean'], '8.4f')} "
-                   f"{f(r['r_c_std'], '7.4f')} {f(r['r_c_jackknife_mean'], '7.4f')} {f(r['xi_star_mean'], '8.3f')} "
-                   f"{f(r['xi_star_std'], '6.3f')} {f(r['xi_star_se'], '6.3f')} "
-                   f"{f(r['xi_star_jackknife_mean'], '6.3f')} {f(r['xi_rel_std_median_over_r'], '10.3f')} "
-                   f"{f(r['tau_rel_std_median_over_r'], '11.3f')} "
-                   f"{f(r['bias_vs_longest']['xi_star_rel']['mean'], '+8.3f')} {r['analysis_wall_s_mean']:>7.1f}")
-    fit = study["fit_std_A_over_sqrtT"].get("xi_star")
-    if fit:
-        out.append(f"  std(xi*) ~ {fit['A_longest']:.3g} / sqrt(T) from T = {fit['longest_length']:g} "
-                   f"(free log-log slope {f(fit['free_slope'], '.2f')})")
-    if not study.get("r_c_resolved"):
-        e = study["r_c_at_grid_edge"]
-        out.append(f"  r_c: at the end of the r grid in {e['analyses']} of {e['of']} analyses: not resolved, "
-                   "its spread is no error estimate")
-    return "\n".join(out)
 
 
 def plot(record: dict, path: Path) -> None:
@@ -132,6 +100,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--no-plot", action="store_true", help="no PNG beside the JSON")
     args = ap.parse_args(argv)
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
+    from hopperhet.analysis import file_sha256
     from hopperhet.runtime import ensure_taichi
 
     runs = [describe(p) for p in args.runs]
@@ -154,11 +123,13 @@ def main(argv=None) -> dict:
         study = bench_error.length_study(members, {"lengths": args.lengths}, region, threads,
                                          lambda *a, **k: print(*a, **k, flush=True))
         v_f = [row["v_f_mean"] for row in study["per_run"] if row["length"] == max(args.lengths)]
+        longest = study["rows"][-1]
         group = {"opening": opening, "v_f_mean": sum(v_f) / len(v_f), "region": region,
-                 "files": [{"path": m["path"], "seed": m["seed"], "sha256": _sha256(Path(m["path"]))}
+                 "files": [{"path": m["path"], "seed": m["seed"], "sha256": file_sha256(m["path"])}
                            for m in members],
-                 "study": study}
-        group["table"] = group_table(bench_error._jsonable(study))
+                 "study": study,
+                 "needed_lengths": bench_error.needed_lengths(study, {"xi_star": longest["xi_star_mean"]})}
+        group["table"] = bench_error.length_table(*bench_error._jsonable([study, group["needed_lengths"]]))
         print(group["table"], flush=True)
         record["groups"].append(group)
     record["bench_wall_s"] = time.perf_counter() - t0

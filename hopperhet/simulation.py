@@ -85,16 +85,20 @@ class RunSummary:
         return self.events["pair"] + self.events["wall"] + self.events["corner"]
 
     @property
+    def events_this_call(self) -> int:
+        """Events this call processed (``events_total`` unless ``events_run`` says otherwise)."""
+        return self.events_total if self.events_run < 0 else self.events_run
+
+    @property
     def events_per_second(self) -> float:
         """Events this call processed per second of its run (compilation excluded)."""
-        n = self.events_total if self.events_run < 0 else self.events_run
-        return n / self.wall_seconds if self.wall_seconds > 0 else 0.0
+        return self.events_this_call / self.wall_seconds if self.wall_seconds > 0 else 0.0
 
     def to_dict(self) -> dict:
         return {"output": self.output, "time": self.time, "frames": self.frames, "events": self.events,
                 "events_total": self.events_total, "collisions": self.collisions,
                 "wall_seconds": self.wall_seconds, "events_per_second": self.events_per_second,
-                "events_run": self.events_total if self.events_run < 0 else self.events_run,
+                "events_run": self.events_this_call,
                 "compile_seconds": self.compile_seconds,
                 "energy": {"kinetic": self.energy[0], "potential": self.energy[1], "dissipated": self.energy[2]},
                 "deepest_overlap": self.deepest_overlap, "clogged": self.clogged, **self.extra}
@@ -197,10 +201,10 @@ class Simulation:
         here = (present != 0)[:, None]
         kin, pot = total_energy(self.scene, np.where(here, pos, 0.0), np.where(here, vel, 0.0), present,
                                 self.config.gravity)
-        self._surface_input = (self.k, pos.copy(), present.copy())  # insertion_surface reads it at this sync
         gone = present == 0
         pos[gone] = np.nan
         vel[gone] = np.nan
+        self._surface_input = (self.k, pos, present)  # insertion_surface reads it at this sync (it skips absent disks)
         fr.update(kinetic=kin, potential=pot, dissipated=float(e.dissipated[None]), counts=e.counts.to_numpy(),
                   queue=int(e.q_len[None]))
         return fr

@@ -14,7 +14,6 @@ import numpy as np
 Region = tuple[float, float, float, float]
 
 
-
 def longest_true_run(ok: np.ndarray) -> tuple[int, int]:
     """(lo, hi): the first longest run of True in the 1D ``ok``, as ok[lo:hi]; (0, 0) if none."""
     best, start = (0, 0), None
@@ -26,6 +25,7 @@ def longest_true_run(ok: np.ndarray) -> tuple[int, int]:
                 best = (start, k)
             start = None
     return best
+
 
 def validate_region(region) -> Region:
     """Return ``region`` as a float 4-tuple (x0, x1, y0, y1); ValueError unless x0 < x1, y0 < y1, finite."""

@@ -28,8 +28,8 @@ def xi_curve(group) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     return r, mean, on_grid(group.results[0].r, group.results[0].xi_err, r), "block jackknife"
 
 
-#: Where fig. 4's inset may go (axes fraction: x0, y0, width, height) and the legend corner
-#: that is then left for the curves' labels.
+#: Where fig. 4's inset may go and the corners the legend may take (axes fraction: x0, y0,
+#: width, height), in order of preference.
 _INSET_SPOTS = (("upper right", (0.64, 0.6, 0.33, 0.36)), ("upper left", (0.1, 0.6, 0.33, 0.36)),
                 ("lower right", (0.64, 0.1, 0.33, 0.36)))
 _LEGEND_SPOTS = {"upper right": (0.6, 0.7, 0.4, 0.3), "upper left": (0.0, 0.7, 0.4, 0.3),
