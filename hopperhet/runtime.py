@@ -23,6 +23,20 @@ def default_threads() -> int:
     return max(1, os.cpu_count() or 1)
 
 
+SYNC_LOOPS = ("auto", "serial", "parallel")
+
+
+def sync_loops() -> str:
+    """How the engine's synchronisation kernels loop over disks: ``HOPPERHET_SYNC_LOOPS``, one
+    of SYNC_LOOPS (default "auto": serialized up to engine.SERIAL_SYNC_MAX_N disks, parallel
+    above).  Either gives bitwise the same state; "parallel" exists so that tests can run the
+    parallel kernels on small scenes, "serial" for timing them."""
+    mode = os.environ.get("HOPPERHET_SYNC_LOOPS", "auto").strip().lower() or "auto"
+    if mode not in SYNC_LOOPS:
+        raise ValueError(f"HOPPERHET_SYNC_LOOPS = {mode!r} is not allowed: expected one of {', '.join(SYNC_LOOPS)}")
+    return mode
+
+
 def cache_dir() -> Path:
     return Path(os.environ.get("HOPPERHET_TI_CACHE", Path.home() / ".cache" / "hopperhet" / "taichi"))
 

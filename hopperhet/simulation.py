@@ -205,8 +205,7 @@ class Simulation:
         pos[gone] = np.nan
         vel[gone] = np.nan
         self._surface_input = (self.k, pos, present)  # insertion_surface reads it at this sync (it skips absent disks)
-        fr.update(kinetic=kin, potential=pot, dissipated=float(e.dissipated[None]), counts=e.counts.to_numpy(),
-                  queue=int(e.q_len[None]))
+        fr.update(kinetic=kin, potential=pot, dissipated=float(e.dissipated[None]), queue=int(e.q_len[None]))
         return fr
 
 

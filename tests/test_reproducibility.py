@@ -117,9 +117,35 @@ def test_different_seeds_give_different_files(tmp_path):
 
 
 # --------------------------------------------------------------------------- threads
-def test_one_and_two_threads_give_identical_files(tmp_path):
+def test_serial_and_parallel_synchronisation_give_identical_files(tmp_path, monkeypatch):
+    """The synchronisation kernels serialized (the default for small N) or parallel: same file,
+    for the hopper (re-insertion, queue, outlet) as for the box."""
+    from hopperhet.engine.engine import serial_sync
+
+    for mode in ("serial", "parallel"):
+        monkeypatch.setenv("HOPPERHET_SYNC_LOOPS", mode)
+        assert serial_sync(80) == (mode == "serial")
+        summary = _run(HOPPER, tmp_path / f"{mode}.h5")
+        assert summary.events["exited"] > 0
+    assert_identical(tmp_path / "serial.h5", tmp_path / "parallel.h5")
+    _assert_same_checkpoint(tmp_path / "serial.h5", tmp_path / "parallel.h5")
+
+
+def test_bad_sync_loop_mode_is_named(monkeypatch):
+    from hopperhet.runtime import sync_loops
+
+    monkeypatch.setenv("HOPPERHET_SYNC_LOOPS", "fast")
+    with pytest.raises(ValueError, match="HOPPERHET_SYNC_LOOPS.*auto, serial, parallel"):
+        sync_loops()
+
+
+
+@pytest.mark.parametrize("sync_loops", ["auto", "parallel"])
+def test_one_and_two_threads_give_identical_files(tmp_path, sync_loops):
+    """Also with the synchronisation kernels forced parallel (a scene this small serializes them)."""
+    env = dict(_child_env(), HOPPERHET_SYNC_LOOPS=sync_loops)
     procs = {n: subprocess.Popen(_cli_command("-o", tmp_path / f"t{n}.h5", *_sets(BOX), "--threads", n, "--quiet"),
-                                 env=_child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=_OUTSIDE)
+                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=_OUTSIDE)
              for n in (1, 2)}
     for n, p in procs.items():
         try:

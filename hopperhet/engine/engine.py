@@ -12,8 +12,9 @@ Disks are advanced lazily: only the disks an event touches are moved to the even
 The event loop (:meth:`EventEngine.run`) is one serialized kernel that processes events
 until a stop time or a batch size; Python runs only between batches.  At each
 synchronisation (:meth:`EventEngine.synchronise` then :meth:`EventEngine.prepare`) all disks
-are advanced to a common time in parallel, the cell lists are rebuilt in disk order, every
-disk's next event is predicted in parallel and the calendar rebuilt: the state after
+are advanced to a common time, the cell lists are rebuilt in disk order, every disk's next
+event is predicted and the calendar rebuilt, in parallel loops (serialized below
+SERIAL_SYNC_MAX_N disks, where a parallel launch costs more than the work): the state after
 ``prepare`` is a pure function of the arrays :meth:`EventEngine.get_state` returns, which
 makes every synchronisation an exact restart point.
 
@@ -110,6 +111,23 @@ def packing_capacity(cell_w: float, cell_h: float, d_min: float) -> int:
     return int(math.floor((cell_w + d) * (cell_h + d) / (0.25 * math.pi * d * d))) + 1
 
 
+#: Largest disk count whose synchronisation kernels run serialized (``HOPPERHET_SYNC_LOOPS``,
+#: :func:`hopperhet.runtime.sync_loops`, overrides it).  A parallel loop costs 130-180 us a
+#: launch here (the thread pool's wake-up), a serialized one 15-30 us, while the per-disk work
+#: of a synchronisation is under 0.2 us: below some thousands of disks the parallel launch is
+#: almost all overhead (benchmarks/bench_sync.py).  Every synchronisation kernel is per disk
+#: or a min/max, so either way gives bitwise the same state.
+SERIAL_SYNC_MAX_N = 8192
+
+
+def serial_sync(n: int) -> bool:
+    """Whether an engine of n disks serializes its synchronisation loops (see SERIAL_SYNC_MAX_N)."""
+    from hopperhet.runtime import sync_loops
+
+    mode = sync_loops()
+    return mode == "serial" or (mode == "auto" and n <= SERIAL_SYNC_MAX_N)
+
+
 def _next_pow2(n: int) -> int:
     p = 1
     while p < n:
@@ -128,8 +146,8 @@ class EventEngine:
     surface_source: Optional[Callable[[float], Optional[float]]] = None
 
     #: EngineSpec fields that are only loaded into fields (:meth:`_load_constants`); every other
-    #: field, the features, the disk count, the largest radius and the box extent are baked into
-    #: the compiled kernels (:meth:`compile_key`).
+    #: field, the features, the disk count, the largest radius, the box extent and the
+    #: synchronisation loop mode are baked into the compiled kernels (:meth:`compile_key`).
     RUNTIME_FIELDS = frozenset({"geometry", "radius", "mass", "seed", "gravity", "mu", "mu_wall",
                                 "wall_normal_restitution", "v_cut", "v_min_wall", "v_min_pair", "p_reflect",
                                 "insert_height"})
@@ -140,8 +158,8 @@ class EventEngine:
         import dataclasses
 
         g = spec.geometry
-        parts = [spec.features, len(spec.radius), float(np.max(spec.radius)), float(np.min(spec.radius)),
-                 tuple(g.lo), tuple(g.hi)]
+        parts = [spec.features, len(spec.radius), serial_sync(len(spec.radius)), float(np.max(spec.radius)),
+                 float(np.min(spec.radius)), tuple(g.lo), tuple(g.hi)]
         parts += [(f.name, getattr(spec, f.name)) for f in dataclasses.fields(spec) if f.name not in cls.RUNTIME_FIELDS]
         return tuple(parts)
 
@@ -149,7 +167,7 @@ class EventEngine:
         """Run ``spec`` on these compiled kernels (Taichi compiles every new engine anew, tens of
         seconds): loads its constants; the state then comes from :meth:`load` or :meth:`set_state`
         as for a new engine.  ValueError if ``spec`` needs other kernels."""
-        if self.compile_key(spec) != self.compile_key(self.spec):
+        if self.compile_key(spec) != self._compile_key:
             raise ValueError("rebind: the spec differs from the compiled one outside EventEngine.RUNTIME_FIELDS")
         self.spec = spec
         self._load_constants()
@@ -171,6 +189,8 @@ class EventEngine:
         d_min = 2.0 * float(np.min(spec.radius))
         self.cap = int(spec.cell_capacity) or packing_capacity(self.cell_w, self.cell_h, d_min)
         self.P = _next_pow2(max(n, 2))
+        self.serial_sync = serial_sync(n)
+        self._compile_key = self.compile_key(spec)
         self._allocate()
         self._load_constants()
         self._build_kernels()
@@ -263,6 +283,7 @@ class EventEngine:
         F = self.features
         GRAV, INEL, NW, NC, OUTLET = F.gravity, F.inelastic, F.n_walls, F.n_corners, F.outlet
         N, P, NCX, NCY, CAP = self.n, self.P, self.ncx, self.ncy, self.cap
+        SER = self.serial_sync  # synchronisation loops serialized for small N (SERIAL_SYNC_MAX_N)
         ZENO = int(self.spec.zeno_events)
         TRIES = int(self.spec.insert_tries)
         KEEP = bool(self.spec.keep_exit_velocity)
@@ -638,6 +659,7 @@ class EventEngine:
 
         @ti.kernel
         def advance_all(t: ti.f64):
+            ti.loop_config(serialize=SER)
             for i in range(N):
                 if present[i] != 0:
                     advance(i, t)
@@ -668,11 +690,13 @@ class EventEngine:
 
         @ti.kernel
         def predict_all(t: ti.f64):
+            ti.loop_config(serialize=SER)
             for i in range(N):
                 predict(i, t)
 
         @ti.kernel
         def rebuild_tree():
+            ti.loop_config(serialize=SER)
             for k in range(P):
                 tree[P + k] = k if k < N else -1
                 if k < N:
@@ -689,6 +713,7 @@ class EventEngine:
             scan[0] = -INF
             scan[1] = 0.0
             scan[2] = -INF
+            ti.loop_config(serialize=SER)
             for i in range(N):
                 if present[i] != 0:
                     p = pos[i]
@@ -718,8 +743,12 @@ class EventEngine:
 
         @ti.kernel
         def export_frame(p_out: ti.types.ndarray(), v_out: ti.types.ndarray(), present_out: ti.types.ndarray(),
-                         coll_out: ti.types.ndarray(), reins_out: ti.types.ndarray()):
-            """Copy the synchronised per-disk state out and reset the since-counters (one launch)."""
+                         coll_out: ti.types.ndarray(), reins_out: ti.types.ndarray(), counts_out: ti.types.ndarray()):
+            """Copy the synchronised per-disk state and the event counts out and reset the
+            since-counters (one launch)."""
+            for k in ti.static(range(ev.N_COUNTS)):
+                counts_out[k] = counts[k]
+            ti.loop_config(serialize=SER)
             for i in range(N):
                 for d in ti.static(range(2)):
                     p_out[i, d] = pos[i][d]
@@ -817,24 +846,27 @@ class EventEngine:
         self._advance_all(float(t))
         self.clock[None] = float(t)
         self._scan_state()
-        scan = self.scan.to_numpy()
+        scan = [float(self.scan[k]) for k in range(3)]  # element reads: no parallel launch
         if scan[1] != 0.0:
             raise EngineError(ev.ERR_NAN, "NaN in positions or velocities at synchronisation", self.dump([]))
         return {"overlap": float(scan[0]), "surface": float(scan[2])}
 
     def take_frame(self) -> dict:
         """The synchronised state for a snapshot, read in one launch: pos, vel [N, 2], present [N]
-        i32, and the per-disk collisions and re-insertions since the previous call (then reset)."""
+        i32, the per-disk collisions and re-insertions since the previous call (then reset), and
+        the cumulative event counts [events.N_COUNTS] i64."""
         n = self.n
         out = {"pos": np.empty((n, 2)), "vel": np.empty((n, 2)), "present": np.empty(n, np.int32),
-               "collisions": np.empty(n, np.int64), "reinsertions": np.empty(n, np.int32)}
-        self._export_frame(out["pos"], out["vel"], out["present"], out["collisions"], out["reinsertions"])
+               "collisions": np.empty(n, np.int64), "reinsertions": np.empty(n, np.int32),
+               "counts": np.empty(ev.N_COUNTS, np.int64)}
+        self._export_frame(out["pos"], out["vel"], out["present"], out["collisions"], out["reinsertions"],
+                           out["counts"])
         return out
 
     def _check_status(self) -> None:
-        st = self.status.to_numpy()
-        if st[0] == 0:
+        if int(self.status[0]) == 0:  # one element read (to_numpy is a parallel launch, ~0.15 ms)
             return
+        st = self.status.to_numpy()
         code, i, j, kind = (int(x) for x in st)
         disks = [i] + ([j] if kind == ev.PAIR and j >= 0 else [])
         if code == ev.ERR_CELL_OVERFLOW:  # j is the full cell (fail(ERR_CELL_OVERFLOW, disk, cell, 0))
