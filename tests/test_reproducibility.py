@@ -100,16 +100,30 @@ def _run(overrides, path, **kw):
 
 
 # --------------------------------------------------------------------------- seeds
+def _same_trajectory_tool():
+    """benchmarks/same_trajectory.py (the README's check that the paper runs are unchanged)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "same_trajectory.py"
+    spec = importlib.util.spec_from_file_location("same_trajectory", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
 def test_same_seed_gives_identical_files(tmp_path):
     for name in ("a", "b"):
         result = simulate("-o", tmp_path / f"{name}.h5", *_sets(BOX), "--seed", "7", "--quiet")
         assert result.exit_code == 0, result.output
     assert_identical(tmp_path / "a.h5", tmp_path / "b.h5")
+    assert _same_trajectory_tool()([str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]) == 0
 
 
 def test_different_seeds_give_different_files(tmp_path):
     for name, seed in (("a", 7), ("b", 8)):
         assert simulate("-o", tmp_path / f"{name}.h5", *_sets(BOX), "--seed", seed, "--quiet").exit_code == 0
+    assert _same_trajectory_tool()([str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]) == 1
     a, b = _datasets(tmp_path / "a.h5"), _datasets(tmp_path / "b.h5")
     key = "particles/disks/position/value"
     assert a[key].shape == b[key].shape and not np.array_equal(a[key], b[key])

@@ -1,0 +1,48 @@
+"""Do two run files hold the same trajectory, bit for bit?
+
+    python benchmarks/same_trajectory.py A.h5 B.h5
+
+Compares every dataset under /particles and /observables (positions, velocities, per-disk
+and scene observables, with their step and time arrays) by dtype, shape and bytes, and lists
+the lines in which the two stored configurations differ (a newer hopperhet writes keys added
+since, at their defaults).  Exit status 0 when every dataset is identical.  Used to show that
+an engine change left the paper's trajectories as they were (README, "The paper's full run").
+"""
+from __future__ import annotations
+
+import difflib
+import sys
+
+import h5py
+
+
+def datasets(path: str, groups=("particles", "observables")) -> dict:
+    out = {}
+    with h5py.File(path, "r") as f:
+        for g in groups:
+            f[g].visititems(lambda name, obj, g=g: out.__setitem__(f"{g}/{name}", obj[()])
+                            if isinstance(obj, h5py.Dataset) else None)
+    return out
+
+
+def config_text(path: str) -> str:
+    with h5py.File(path, "r") as f:
+        raw = f["parameters"].attrs["config_toml"]
+    return raw if isinstance(raw, str) else raw.decode()
+
+
+def main(argv=None) -> int:
+    a_path, b_path = (argv or sys.argv[1:])[:2]
+    a, b = datasets(a_path), datasets(b_path)
+    differ = sorted(k for k in set(a) | set(b)
+                    if k not in a or k not in b or a[k].dtype != b[k].dtype or a[k].shape != b[k].shape
+                    or a[k].tobytes() != b[k].tobytes())
+    print(f"{len(set(a) & set(b))} datasets in both; {len(differ)} differ" + (f": {differ}" if differ else ""))
+    diff = [ln for ln in difflib.unified_diff(config_text(a_path).splitlines(), config_text(b_path).splitlines(),
+                                              lineterm="", n=0) if ln[:1] in "+-" and ln[:3] not in ("+++", "---")]
+    print("configuration differences:", ", ".join(diff) if diff else "none")
+    return 0 if not differ else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
