@@ -73,6 +73,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hopperhet.io.jsonable import to_jsonable
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 FINE_DT = 0.01
@@ -103,21 +105,6 @@ def _multiple(a: float, b: float) -> int | None:
     return k if k >= 1 and abs(q - k) < 1e-9 * max(1.0, q) else None
 
 
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def machine_info(threads: int) -> dict:
@@ -239,7 +226,7 @@ def ensure_run(workdir: Path, name: str, p: dict, cfg, threads: int, log=print) 
     rec["wall_s_per_recorded_time"] = rec["wall_s"]["recorded"] / rec_time if rec_time > 0 else math.nan
     rec["cpu_s_per_recorded_time"] = rec["cpu_s"]["recorded"] / rec_time if rec_time > 0 else math.nan
     rec["file_mb_per_recorded_time"] = rec["file_bytes"] / 1e6 / (total - discard)
-    side.write_text(json.dumps(_jsonable(rec), indent=1))
+    side.write_text(json.dumps(to_jsonable(rec), indent=1))
     log(f"    {rec['wall_s']['total']:.1f} s wall, {rec['cpu_s']['total']:.1f} s CPU, "
         f"{rec['events_per_time_unit'] / 1e6:.3f} M events per time unit")
     return rec
@@ -815,7 +802,7 @@ def main(argv=None) -> dict:
     }
     record["load_average_at_end"] = list(os.getloadavg())
     record["bench_wall_s"] = time.perf_counter() - t_start
-    record = _jsonable(record)
+    record = to_jsonable(record)
     record["table"] = tables(record)
     output.parent.mkdir(parents=True, exist_ok=True)
     tmp = output.with_suffix(output.suffix + ".tmp")

@@ -36,6 +36,8 @@ sys.path.insert(0, str(HERE))
 
 import bench_error  # noqa: E402  (the run-length study and its helpers)
 
+from hopperhet.io.jsonable import to_jsonable  # noqa: E402
+
 
 def describe(path: Path) -> dict:
     """Opening, seed, dt_snap, recorded length and analysis region of one run file."""
@@ -129,12 +131,12 @@ def main(argv=None) -> dict:
                            for m in members],
                  "study": study,
                  "needed_lengths": bench_error.needed_lengths(study, {"xi_star": longest["xi_star_mean"]})}
-        group["table"] = bench_error.length_table(*bench_error._jsonable([study, group["needed_lengths"]]))
+        group["table"] = bench_error.length_table(*to_jsonable([study, group["needed_lengths"]]))
         print(group["table"], flush=True)
         record["groups"].append(group)
     record["bench_wall_s"] = time.perf_counter() - t0
     record["load_average_at_end"] = list(os.getloadavg())
-    record = bench_error._jsonable(record)
+    record = to_jsonable(record)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.output.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(record, indent=1))

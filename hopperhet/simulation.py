@@ -26,6 +26,7 @@ import numpy as np
 
 from hopperhet.config import ConfigError, SimulationConfig
 from hopperhet.engine import events as ev
+from hopperhet.io.jsonable import to_jsonable
 
 #: per-frame scene observables: name -> (dtype, shape)
 SCENE_OBSERVABLES = {
@@ -490,13 +491,19 @@ def stored_state(path) -> tuple[SimulationConfig, int | None]:
     return config, int(attrs["k"])
 
 
-def is_complete(path) -> bool:
-    """True if ``path`` is a run file whose last checkpoint is at its configured end (read only)."""
+def finished_config(path) -> SimulationConfig | None:
+    """The configuration of ``path`` if it is a run file whose last checkpoint is at its
+    configured end, else None (also for a missing or unreadable file).  Reads the file only."""
     try:
         config, k = stored_state(path)
-    except Exception:  # noqa: BLE001 - any unreadable file is incomplete
-        return False
-    return k is not None and k >= config.run.n_sync
+    except Exception:  # noqa: BLE001 - any unreadable file is unfinished
+        return None
+    return config if k is not None and k >= config.run.n_sync else None
+
+
+def is_complete(path) -> bool:
+    """True if ``path`` is a run file whose last checkpoint is at its configured end (read only)."""
+    return finished_config(path) is not None
 
 
 # --------------------------------------------------------------------------- flow analysis
@@ -511,7 +518,7 @@ FLOW_CHUNK = 256
 def _finish_flow(f, config: SimulationConfig, diameter: np.ndarray, summary: RunSummary) -> None:
     if config.scene != "hopper":
         return
-    summary.extra["flow"] = _jsonable(write_flow_analysis(f, config, diameter))
+    summary.extra["flow"] = to_jsonable(write_flow_analysis(f, config, diameter))
 
 
 def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> dict:
@@ -596,7 +603,7 @@ def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> di
     except ValueError:
         q, q_err = math.nan, math.nan
     out["Q"], out["Q_err"] = q, q_err
-    f.set_text("flow_analysis_json", json.dumps(_jsonable(out)))
+    f.set_text("flow_analysis_json", json.dumps(to_jsonable(out)))
     return out
 
 
@@ -605,18 +612,6 @@ def _frames(h5, a: int, b: int):
     vel = np.asarray(h5["particles/disks/velocity/value"][a:b])
     present = np.asarray(h5["observables/disks/present/value"][a:b]) != 0
     return pos, vel, present
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
 
 
 def analyze_flow(path) -> dict:

@@ -184,15 +184,9 @@ def is_finished(run: PlannedRun) -> bool:
 
     Reads the file only, so a finished file keeps its modification time and may be read-only.
     """
-    from hopperhet.simulation import stored_state
+    from hopperhet.simulation import finished_config
 
-    if not run.output.exists():
-        return False
-    try:
-        stored, k = stored_state(run.output)
-    except Exception:  # noqa: BLE001 - unreadable: not finished
-        return False
-    return stored == run.config and k is not None and k >= stored.run.n_sync
+    return run.output.exists() and finished_config(run.output) == run.config
 
 
 def plan_record(plan: SweepPlan, statuses: Mapping[str, RunStatus] | None = None, backend: str | None = None) -> dict:

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from hopperhet.io.jsonable import to_jsonable
+
 from .msd import GROUPS
 
 SUMMARY_KEYS = ("r_c", "r_c_err", "xi_star", "xi_star_err", "xi_peak_interior", "tau_c_mean", "tau_c_mean_times_vf", "v_f_mean",
@@ -107,19 +109,9 @@ class AnalysisResult:
         return out
 
 
-def _jsonable(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, (np.floating,)):
-        return _jsonable(float(value))
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
-
 def summary_json(result: AnalysisResult) -> str:
     """The summary as JSON text (non-finite numbers as null), keys in :data:`SUMMARY_KEYS` order."""
-    return json.dumps({k: _jsonable(v) for k, v in result.summary.items()}, indent=2)
+    return json.dumps(to_jsonable(result.summary), indent=2)
 
 
 def summary_path(path: str | os.PathLike) -> str:

@@ -344,6 +344,16 @@ class EventEngine:
             return cy * NCX + cx
 
         @ti.func
+        def block_cell(c, m):
+            """Cell m (0..8, rows from the bottom) of the 3 x 3 block around cell c; -1 off the grid."""
+            nx = c % NCX + m % 3 - 1
+            ny = c // NCX + m // 3 - 1
+            cc = -1
+            if 0 <= nx < NCX and 0 <= ny < NCY:
+                cc = ny * NCX + nx
+            return cc
+
+        @ti.func
         def fail(code, i, j, kind):
             if status[0] == 0:
                 status[0] = code
@@ -505,19 +515,14 @@ class EventEngine:
                     rng_counter[rng.STREAM_INSERT] += 1
                     p = vec2(x_lo + u * x_span, y)
                     c = cell_of(p)
-                    cx = c % NCX
-                    cy = c // NCX
                     clear = 1
-                    for dy in range(-1, 2):
-                        for dx in range(-1, 2):
-                            nx = cx + dx
-                            ny = cy + dy
-                            if 0 <= nx < NCX and 0 <= ny < NCY:
-                                cc = ny * NCX + nx
-                                for s in range(cell_count[cc]):
-                                    j = cell_list[cc, s]
-                                    if (p - position_at(j, t)).norm() < R + radius[j]:
-                                        clear = 0
+                    for m in range(9):
+                        cc = block_cell(c, m)
+                        if cc >= 0:
+                            for s in range(cell_count[cc]):
+                                j = cell_list[cc, s]
+                                if (p - position_at(j, t)).norm() < R + radius[j]:
+                                    clear = 0
                     if clear != 0:
                         ok = 1
                         pos[i] = p
@@ -722,18 +727,13 @@ class EventEngine:
                         ti.atomic_max(scan[1], 1.0)
                     ti.atomic_max(scan[2], p[1])
                     c = cell_of(p)
-                    cx = c % NCX
-                    cy = c // NCX
-                    for dy in range(-1, 2):
-                        for dx in range(-1, 2):
-                            nx = cx + dx
-                            ny = cy + dy
-                            if 0 <= nx < NCX and 0 <= ny < NCY:
-                                cc = ny * NCX + nx
-                                for s in range(cell_count[cc]):
-                                    j = cell_list[cc, s]
-                                    if j > i:
-                                        ti.atomic_max(scan[0], radius[i] + radius[j] - (p - pos[j]).norm())
+                    for m in range(9):
+                        cc = block_cell(c, m)
+                        if cc >= 0:
+                            for s in range(cell_count[cc]):
+                                j = cell_list[cc, s]
+                                if j > i:
+                                    ti.atomic_max(scan[0], radius[i] + radius[j] - (p - pos[j]).norm())
                     for w in ti.static(range(NW)):
                         dw = wall_n[w].dot(p - wall_p[w])
                         if wall_b[w] == 0 or (p - wall_p[w]).dot(wall_u[w]) >= 0.0:
