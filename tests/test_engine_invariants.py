@@ -146,3 +146,20 @@ def test_packing_capacity_of_the_paper_hopper_cell():
 
     # W = 25 -> 20 columns of 1.25; small disks d = 1: (2.25^2) / (pi / 4) = 6.4 -> 6, plus one
     assert packing_capacity(1.25, 1.25, 1.0) == 7
+
+
+def test_repredict_after_prepare_changes_no_event(taichi_runtime):
+    """Re-predicting disks right after a synchronisation gives the same events bit for bit, in any
+    order (the prediction reads only the synchronised state), and bad indices are refused."""
+    cfg = _box("particles.n=300", "box.area_fraction=0.6")
+    sim = Simulation(cfg)
+    sim.start()
+    _advance(sim, 20_000)
+    e = sim.engine
+    before = [f.to_numpy() for f in (e.ev_time, e.ev_kind, e.ev_partner, e.ev_pcount, e.tree, e.tree_t)]
+    order = np.random.default_rng(3).integers(0, e.n, 2 * e.n)
+    e.repredict(order)
+    after = [f.to_numpy() for f in (e.ev_time, e.ev_kind, e.ev_partner, e.ev_pcount, e.tree, e.tree_t)]
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(before, after))
+    with pytest.raises(ValueError, match=r"\[0, 299\]"):
+        e.repredict([0, 300])

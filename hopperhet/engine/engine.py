@@ -694,6 +694,20 @@ class EventEngine:
                             q_len[None] += 1
 
         @ti.kernel
+        def predict_listed(t: ti.f64, disks: ti.types.ndarray()):
+            """Serial: re-predict the listed disks (repeats allowed) at time t, in list order."""
+            ti.loop_config(serialize=True)
+            for m in range(disks.shape[0]):
+                predict(disks[m], t)
+
+        @ti.kernel
+        def calendar_listed(disks: ti.types.ndarray()):
+            """Serial: replay the listed disks' calendar paths, in list order."""
+            ti.loop_config(serialize=True)
+            for m in range(disks.shape[0]):
+                tree_update(disks[m])
+
+        @ti.kernel
         def predict_all(t: ti.f64):
             ti.loop_config(serialize=SER)
             for i in range(N):
@@ -764,6 +778,8 @@ class EventEngine:
         self._advance_all = advance_all
         self._prepare_cells = prepare_cells
         self._predict_all = predict_all
+        self._predict_listed = predict_listed
+        self._calendar_listed = calendar_listed
         self._rebuild_tree = rebuild_tree
         self._scan_state = scan_state
 
@@ -828,6 +844,19 @@ class EventEngine:
         self._check_status()
         self._predict_all(t)
         self._rebuild_tree()
+
+    def repredict(self, disks) -> None:
+        """Predict the next event of each listed disk again, at the engine's clock, and update
+        the calendar, walking the data in the order given (benchmarks/bench_predict.py times
+        its two kernels).  Right after :meth:`prepare` every event stays as it was, bit for bit
+        (the same inputs); at other times it moves the listed disks' predictions to the clock,
+        which is valid but changes the trajectory in the last bits."""
+        order = np.ascontiguousarray(disks, dtype=np.int32)
+        if order.size and (order.min() < 0 or order.max() >= self.n):
+            raise ValueError(f"repredict: disk indices must lie in [0, {self.n - 1}]")
+        self._predict_listed(float(self.clock[None]), order)
+        self._calendar_listed(order)
+        self._check_status()
 
     def run(self, t_stop: float, max_events: int) -> int:
         """Process events with time < t_stop, at most ``max_events``; returns the number run."""
