@@ -98,6 +98,12 @@ def box_width(n: int, area_fraction: float) -> float:
     return math.sqrt(n * MEAN_DISK_AREA / area_fraction)
 
 
+def box_overrides(n: int, area_fraction: float) -> list[str]:
+    """The benchmark box: N disks at ``area_fraction`` in a square-ish box, an endless run from t = 0."""
+    return ['scene="box"', f"particles.n={n}", f"box.width={box_width(n, area_fraction)!r}",
+            f"box.area_fraction={area_fraction}", "run.total_time=1e6", "run.discard_time=0"]
+
+
 def _delta(c1: dict, c0: dict) -> dict:
     return {k: c1[k] - c0[k] for k in c1}
 
@@ -112,9 +118,7 @@ def child(case: dict) -> dict:
     ensure_taichi(1)
     t_init = time.perf_counter()
     n = case["n"]
-    overrides = ['scene="box"', f"particles.n={n}", f"box.width={box_width(n, case['area_fraction'])!r}",
-                 f"box.area_fraction={case['area_fraction']}", "run.total_time=1e6", "run.discard_time=0",
-                 *case.get("overrides", [])]
+    overrides = [*box_overrides(n, case["area_fraction"]), *case.get("overrides", [])]
     cfg = SimulationConfig().with_overrides(overrides)
     sim = Simulation(cfg, general=case.get("general", False))
     t_scene = time.perf_counter()

@@ -31,16 +31,14 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from bench_engine import box_width, machine_info  # noqa: E402
+from bench_engine import box_overrides, machine_info  # noqa: E402
 
 
 def measure(n: int, syncs: int, folder: str) -> dict:
     from hopperhet.config import SimulationConfig
     from hopperhet.simulation import Simulation, _create_file, _Runner
 
-    cfg = SimulationConfig().with_overrides(['scene="box"', f"particles.n={n}", f"box.width={box_width(n, 0.7)!r}",
-                                             "box.area_fraction=0.7", "run.total_time=1e6", "run.discard_time=0",
-                                             "run.checkpoint_interval=1e9"])
+    cfg = SimulationConfig().with_overrides([*box_overrides(n, 0.7), "run.checkpoint_interval=1e9"])
     sim = Simulation(cfg)
     sim.start()
     f, prov = _create_file(Path(folder) / f"io_{n}.h5", sim, True, None)

@@ -32,7 +32,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from bench_engine import box_width, machine_info  # noqa: E402
+from bench_engine import box_overrides, machine_info  # noqa: E402
 
 
 def child(n: int, count: int) -> dict:
@@ -43,8 +43,7 @@ def child(n: int, count: int) -> dict:
     from hopperhet.simulation import Simulation
 
     ensure_taichi(1)
-    cfg = SimulationConfig().with_overrides(['scene="box"', f"particles.n={n}", f"box.width={box_width(n, 0.7)!r}",
-                                             "box.area_fraction=0.7", "run.total_time=1e6", "run.discard_time=0"])
+    cfg = SimulationConfig().with_overrides(box_overrides(n, 0.7))
     sim = Simulation(cfg)
     sim.start()
     e = sim.engine

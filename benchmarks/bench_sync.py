@@ -34,7 +34,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from bench_engine import machine_info  # noqa: E402
+from bench_engine import POPPED, machine_info  # noqa: E402
 
 PHASES = ("events", "synchronise", "record", "prepare")
 
@@ -65,7 +65,7 @@ def child(vf: float, warm: float, syncs: int, folder: str) -> dict:
     warm_s = time.perf_counter() - t0
     e = sim.engine
     totals = dict.fromkeys(PHASES, 0.0)
-    events0 = int(sum(e.event_counts()[k] for k in ("pair", "wall", "corner", "cell", "outlet", "stale")))
+    events0 = int(sum(e.event_counts()[k] for k in POPPED))
     cpu0 = time.process_time()
     wall0 = time.perf_counter()
     for k in range(k_warm + 1, k_warm + syncs + 1):
@@ -85,7 +85,7 @@ def child(vf: float, warm: float, syncs: int, folder: str) -> dict:
             totals[name] += dt_s
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-    events = int(sum(e.event_counts()[k] for k in ("pair", "wall", "corner", "cell", "outlet", "stale"))) - events0
+    events = int(sum(e.event_counts()[k] for k in POPPED)) - events0
     state = e.get_state()
     digest = hashlib.sha256()
     for key in sorted(state):

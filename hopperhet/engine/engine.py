@@ -878,7 +878,7 @@ class EventEngine:
         scan = [float(self.scan[k]) for k in range(3)]  # element reads: no parallel launch
         if scan[1] != 0.0:
             raise EngineError(ev.ERR_NAN, "NaN in positions or velocities at synchronisation", self.dump([]))
-        return {"overlap": float(scan[0]), "surface": float(scan[2])}
+        return {"overlap": scan[0], "surface": scan[2]}
 
     def take_frame(self) -> dict:
         """The synchronised state for a snapshot, read in one launch: pos, vel [N, 2], present [N]
