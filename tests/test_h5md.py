@@ -449,3 +449,33 @@ def test_open_append_cuts_unequal_lengths_to_the_shortest(tmp_path):
     with h5py.File(path, "r") as h5:
         assert {len(ds) for ds in _frame_datasets(h5)} == {8}
         assert_frames_equal(h5, 8)
+
+
+def test_parameter_series_appends_cuts_back_and_survives_reopening(tmp_path):
+    """write_parameter_series: values[:n] whatever was stored before (a prefix is appended to,
+    a longer series cut back), across chunk boundaries, a reopened file and a replaced name."""
+    path = tmp_path / "series.h5"
+    values = list(np.random.default_rng(5).normal(size=9000))
+    with make_run(path) as run:
+        for n in (0, 3, 3, 4095, 4097, 8200):
+            run.write_parameter_series("history_x", values, n)
+        run.write_parameter_series("history_x", values, 5000)  # a resumed run cuts back
+    with h5py.File(path, "r") as f:
+        ds = f["parameters/history_x"]
+        assert ds.dtype == np.float64 and ds.maxshape == (None,)
+        np.testing.assert_array_equal(ds[()], np.asarray(values[:5000]))
+    with TrajectoryFile.open_append(path) as run:
+        other = [2.0 * v for v in values]
+        run.write_parameter_series("history_x", other, 6000)  # a stored prefix is kept as it is
+        run.write_parameter_array("history_y", np.arange(3.0))
+        run.write_parameter_series("history_y", values, 10)  # a fixed-size array is replaced by a series
+    with h5py.File(path, "r") as f:
+        np.testing.assert_array_equal(f["parameters/history_x"][()], np.asarray(values[:5000] + other[5000:6000]))
+        np.testing.assert_array_equal(f["parameters/history_y"][()], np.asarray(values[:10]))
+    with TrajectoryFile.open_append(path) as run:
+        run.write_parameter_series("history_x", values, 6001)
+        run.write_parameter_array("history_x", np.arange(4))  # and a series by an array
+        run.write_parameter_series("history_y", values, 12)
+    with h5py.File(path, "r") as f:
+        np.testing.assert_array_equal(f["parameters/history_x"][()], np.arange(4))
+        np.testing.assert_array_equal(f["parameters/history_y"][()], np.asarray(values[:12]))

@@ -663,15 +663,9 @@ class EventEngine:
             return n
 
         @ti.kernel
-        def advance_all(t: ti.f64):
-            ti.loop_config(serialize=SER)
-            for i in range(N):
-                if present[i] != 0:
-                    advance(i, t)
-
-        @ti.kernel
-        def prepare_cells(t: ti.f64):
-            """Serial: cells rebuilt in disk order, then the re-insertion queue retried."""
+        def prepare_all(t: ti.f64):
+            """One launch: cells rebuilt in disk order and the re-insertion queue retried (serial),
+            then, unless that failed, every disk predicted and the calendar rebuilt."""
             ti.loop_config(serialize=True)
             for c in range(NCX * NCY):
                 cell_count[c] = 0
@@ -692,6 +686,20 @@ class EventEngine:
                         if try_insert(i, t) == 0:
                             queue[ti.cast((q_head[None] + q_len[None]) % N, ti.i32)] = i
                             q_len[None] += 1
+            ti.loop_config(serialize=SER)
+            for i in range(N):
+                if status[0] == 0:  # a full cell stops here: _check_status reports it
+                    predict(i, t)
+            ti.loop_config(serialize=SER)
+            for k in range(P):
+                tree[P + k] = k if k < N else -1
+                if k < N:
+                    tree_t[P + k] = ev_time[k]
+                else:
+                    tree_t[P + k] = INF
+            ti.loop_config(serialize=True)
+            for m in range(P - 1):
+                settle(P - 1 - m)
 
         @ti.kernel
         def predict_listed(t: ti.f64, disks: ti.types.ndarray()):
@@ -708,27 +716,16 @@ class EventEngine:
                 tree_update(disks[m])
 
         @ti.kernel
-        def predict_all(t: ti.f64):
-            ti.loop_config(serialize=SER)
-            for i in range(N):
-                predict(i, t)
-
-        @ti.kernel
-        def rebuild_tree():
-            ti.loop_config(serialize=SER)
-            for k in range(P):
-                tree[P + k] = k if k < N else -1
-                if k < N:
-                    tree_t[P + k] = ev_time[k]
-                else:
-                    tree_t[P + k] = INF
-            ti.loop_config(serialize=True)
-            for m in range(P - 1):
-                settle(P - 1 - m)
-
-        @ti.kernel
-        def scan_state():
-            """Parallel min/max scans (thread-count independent): overlap, NaN, surface."""
+        def scan_state(t: ti.f64, advance_first: ti.template()):
+            """Parallel min/max scans (thread-count independent): overlap, NaN, surface; with
+            ``advance_first`` every present disk is first advanced to t and the clock set to t
+            (the synchronisation, in one launch)."""
+            if ti.static(advance_first):
+                ti.loop_config(serialize=SER)
+                for i in range(N):
+                    if present[i] != 0:
+                        advance(i, t)
+                clock[None] = t
             scan[0] = -INF
             scan[1] = 0.0
             scan[2] = -INF
@@ -775,12 +772,9 @@ class EventEngine:
 
         self._run_events = run_events
         self._export_frame = export_frame
-        self._advance_all = advance_all
-        self._prepare_cells = prepare_cells
-        self._predict_all = predict_all
+        self._prepare_all = prepare_all
         self._predict_listed = predict_listed
         self._calendar_listed = calendar_listed
-        self._rebuild_tree = rebuild_tree
         self._scan_state = scan_state
 
     # ------------------------------------------------------------------ driving
@@ -836,14 +830,12 @@ class EventEngine:
         if self.features.outlet:  # only re-insertion reads the surface
             y = self.surface_source(t) if self.surface_source is not None else None
             if y is None:  # the highest present centre, from a scan of the state
-                self._scan_state()
+                self._scan_state(0.0, False)
                 y = float(self.scan[2])
             if math.isfinite(y):
                 self.par[self.SURFACE] = y
-        self._prepare_cells(t)
+        self._prepare_all(t)
         self._check_status()
-        self._predict_all(t)
-        self._rebuild_tree()
 
     def repredict(self, disks) -> None:
         """Predict the next event of each listed disk again, at the engine's clock, and update
@@ -872,9 +864,7 @@ class EventEngine:
 
         Returns {"overlap": deepest overlap now, "surface": highest centre}.
         """
-        self._advance_all(float(t))
-        self.clock[None] = float(t)
-        self._scan_state()
+        self._scan_state(float(t), True)  # advances every disk to t and sets the clock
         scan = [float(self.scan[k]) for k in range(3)]  # element reads: no parallel launch
         if scan[1] != 0.0:
             raise EngineError(ev.ERR_NAN, "NaN in positions or velocities at synchronisation", self.dump([]))

@@ -209,6 +209,7 @@ class TrajectoryFile:
         self._disk_obs = {k: _Series(g) for k, g in h5[_DISK_OBS].items()}
         self._scene_obs = {k: _Series(g) for k, g in h5[_SCENE_OBS].items() if k != "disks"}
         self._n_frames = min(min(s.lengths()) for s in self._series())
+        self._parameter_series: dict[str, h5py.Dataset] = {}  # checked by write_parameter_series
 
     # ----------------------------------------------------------------- opening
     @classmethod
@@ -369,6 +370,7 @@ class TrajectoryFile:
         group = self._h5[_PARAMETERS]
         if name in group:
             del group[name]
+        self._parameter_series.pop(name, None)
         group.create_dataset(name, data=array)
         self._h5.flush()
 
@@ -381,18 +383,26 @@ class TrajectoryFile:
         cut back to ``n`` (a resumed run).  Not flushed: the checkpoint that calls this flushes.
         """
         self._require_open()
-        _check_name(name, "parameter")
-        group = self._h5[_PARAMETERS]
-        ds = group.get(name)
-        if ds is not None and (ds.maxshape[0] is not None or ds.dtype != np.float64 or ds.ndim != 1):
-            del group[name]
-            ds = None
-        if ds is None:
-            ds = group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(4096,))
-        old = ds.shape[0]
-        ds.resize((n,))
+        ds = self._parameter_series.get(name)
+        if ds is None:  # first call for this name on this open file: check or make the dataset
+            _check_name(name, "parameter")
+            group = self._h5[_PARAMETERS]
+            ds = group.get(name)
+            if ds is not None and (ds.maxshape[0] is not None or ds.dtype != np.float64 or ds.ndim != 1):
+                del group[name]
+                ds = None
+            if ds is None:
+                ds = group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(4096,))
+            self._parameter_series[name] = ds
+        # low-level calls: the high-level resize and slice assignment cost ~0.3 ms a series
+        dsid = ds.id
+        old = dsid.shape[0]
+        dsid.set_extent((n,))
         if n > old:
-            ds[old:n] = np.asarray(values[old:n], dtype=np.float64)
+            rows = np.ascontiguousarray(values[old:n], dtype=np.float64)
+            file_space = dsid.get_space()
+            file_space.select_hyperslab((old,), (n - old,))
+            dsid.write(h5s.create_simple((n - old,)), file_space, rows)
 
     # ----------------------------------------------------------------- checkpoints
     def write_checkpoint(self, arrays: Mapping[str, np.ndarray], attrs: Mapping[str, int | float | str],
