@@ -112,10 +112,11 @@ def packing_capacity(cell_w: float, cell_h: float, d_min: float) -> int:
 
 
 #: Largest disk count whose synchronisation kernels run serialized (``HOPPERHET_SYNC_LOOPS``,
-#: :func:`hopperhet.runtime.sync_loops`, overrides it).  A parallel loop costs 130-180 us a
-#: launch here (the thread pool's wake-up), a serialized one 15-30 us, while the per-disk work
-#: of a synchronisation is under 0.2 us: below some thousands of disks the parallel launch is
-#: almost all overhead (benchmarks/bench_sync.py).  Every synchronisation kernel is per disk
+#: :func:`hopperhet.runtime.sync_loops`, overrides it).  The per-disk work of a synchronisation
+#: is under 0.2 us, so below some thousands of disks a parallel loop can only add its launch
+#: cost: benchmarks/bench_sync.py measured 3.5 ms against 2.5 ms a synchronisation with seven
+#: launches (commit 9da9346), and, with the three launches since 852da3e, 2.3 against 2.5 ms,
+#: equal within its noise.  Every synchronisation kernel is per disk
 #: or a min/max, so either way gives bitwise the same state.
 SERIAL_SYNC_MAX_N = 8192
 
