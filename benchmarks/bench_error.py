@@ -105,8 +105,6 @@ def _multiple(a: float, b: float) -> int | None:
     return k if k >= 1 and abs(q - k) < 1e-9 * max(1.0, q) else None
 
 
-
-
 def machine_info(threads: int) -> dict:
     """CPU model, cores, load, software versions, source revision and date (bench_engine's record)."""
     from importlib import metadata

@@ -94,7 +94,7 @@ def child(vf: float, warm: float, syncs: int, folder: str) -> dict:
     f.close()
     overhead = sum(totals[p] for p in PHASES[1:])
     return {
-        "mode": os.environ.get("HOPPERHET_SYNC_LOOPS", "auto"), "serial_sync": bool(getattr(e, "serial_sync", False)),
+        "mode": os.environ.get("HOPPERHET_SYNC_LOOPS", "auto"), "serial_sync": e.serial_sync,
         "v_f_target": vf, "opening": opening, "n": e.n, "warm_time": warm, "warm_wall_s": warm_s, "syncs": syncs,
         "events": events, "wall_s": wall, "cpu_s": cpu,
         "per_sync_ms": {p: 1e3 * totals[p] / syncs for p in PHASES},

@@ -186,7 +186,7 @@ def is_finished(run: PlannedRun) -> bool:
     """
     from hopperhet.simulation import finished_config
 
-    return run.output.exists() and finished_config(run.output) == run.config
+    return finished_config(run.output) == run.config  # None for a missing or unfinished file
 
 
 def plan_record(plan: SweepPlan, statuses: Mapping[str, RunStatus] | None = None, backend: str | None = None) -> dict:
