@@ -10,10 +10,13 @@ import taichi as ti
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from hopperhet.engine.prediction import corner_contact_time, pair_contact_time, wall_contact_time
+from hopperhet.engine.prediction import cell_exit_time, corner_contact_time, pair_contact_time, wall_contact_time
 
-coord = st.floats(-3, 3, allow_nan=False)
-vel = st.floats(-5, 5, allow_nan=False)
+# No subnormals: ti.init sets flush-to-zero and denormals-are-zero on the calling thread, so
+# numpy reads them as 0 in the assumptions below while the state keeps them (a relative speed
+# of 1e-308 then squares to 0 and the pair time is the straight line's, wrong but beyond 1e307)
+coord = st.floats(-3, 3, allow_nan=False, allow_subnormal=False)
+vel = st.floats(-5, 5, allow_nan=False, allow_subnormal=False)
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +35,12 @@ def k(taichi_runtime):
         return corner_contact_time(ti.math.vec2(a[0], a[1]), ti.math.vec2(a[2], a[3]), a[4], ti.math.vec2(a[5], a[6]),
                                    a[7], a[8])
 
-    return pair, wall, corner
+    @ti.kernel
+    def cell_exit(a: ti.types.ndarray(dtype=ti.f64, ndim=1)) -> ti.math.vec2:
+        return cell_exit_time(ti.math.vec2(a[0], a[1]), ti.math.vec2(a[2], a[3]), ti.math.vec2(a[4], a[5]),
+                              ti.math.vec2(a[6], a[7]), a[8])
+
+    return pair, wall, corner, cell_exit
 
 
 def _first_sampled(gap, t_end, n=20001):
@@ -104,3 +112,58 @@ def test_corner_time_under_gravity(k, r, v, radius, G, tmax):
     assert early is None, f"earlier contact at {early} < {tau}"
     if math.isfinite(tau):
         assert 0 <= tau <= (tmax if G else math.inf) and abs(gap(tau)) < 1e-9
+
+
+def _differ(a, b):
+    """Where a and b differ as floats, NaN matching NaN: bit for bit except the sign of a zero,
+    which ti.max(-0.0, 0.0) leaves unspecified (Python's max keeps the first)."""
+    a, b = np.atleast_1d(np.asarray(a, np.float64)), np.atleast_1d(np.asarray(b, np.float64))
+    nan_a, nan_b = np.isnan(a), np.isnan(b)
+    return (nan_a != nan_b) | (~nan_a & (a != b))
+
+
+def _cell_exit_rule(r, v, lo, hi, G):
+    """The cell-exit rule written with branches, in plain Python floats (IEEE binary64 here too)."""
+    def root(A, B, C):
+        if C <= 0.0 and B < 0.0:
+            return 0.0
+        if A == 0.0:
+            return -C / B if B < 0.0 else math.inf
+        disc = B * B - 4.0 * A * C
+        if A > 0.0:
+            return 2.0 * C / (math.sqrt(disc) - B) if B < 0.0 and disc >= 0.0 else math.inf
+        if disc < 0.0:
+            return -B / (2.0 * A)
+        return 2.0 * C / (math.sqrt(disc) - B) if B < 0.0 else (B + math.sqrt(disc)) / (-2.0 * A)
+
+    best, direction = math.inf, -1
+    if v[0] < 0.0 and lo[0] > -math.inf:
+        best, direction = max(r[0] - lo[0], 0.0) / -v[0], 0
+    elif v[0] > 0.0 and hi[0] < math.inf:
+        best, direction = max(hi[0] - r[0], 0.0) / v[0], 1
+    if lo[1] > -math.inf:
+        t = root(-0.5 * G, v[1], r[1] - lo[1])
+        if t < best:
+            best, direction = t, 2
+    if hi[1] < math.inf:
+        t = root(0.5 * G, -v[1], hi[1] - r[1])
+        if t < best:
+            best, direction = t, 3
+    return best, direction
+
+
+@settings(max_examples=400, deadline=None)
+@given(r=st.tuples(st.floats(-0.1, 1.1), st.floats(-0.1, 1.1)),
+       v=st.tuples(st.sampled_from([0.0, -0.0, 1e-9, -1e-9]) | vel, st.sampled_from([0.0, -0.0, 1e-9, -1e-9]) | vel),
+       open_sides=st.tuples(st.booleans(), st.booleans(), st.booleans(), st.booleans()),
+       G=st.sampled_from([0.0, 1.0, 3.0]))
+def test_cell_exit_time_follows_the_rule_bit_for_bit(k, r, v, open_sides, G):
+    """The cell exit (selects for x) gives the branchy rule's time, and its side wherever the
+    time is finite; sides at +-inf (the grid's edge) are never crossed."""
+    lo = [-math.inf if open_sides[0] else 0.0, -math.inf if open_sides[2] else 0.0]
+    hi = [math.inf if open_sides[1] else 1.0, math.inf if open_sides[3] else 1.0]
+    tau, direction = k[3](np.array([*r, *v, *lo, *hi, G]))
+    want, want_dir = _cell_exit_rule(r, v, lo, hi, G)
+    assert not _differ(tau, want).any(), (tau, want)
+    if math.isfinite(want):
+        assert int(direction) == want_dir

@@ -391,12 +391,10 @@ class EventEngine:
             b = tree[2 * k + 1]
             ta = tree_t[2 * k]
             tb = tree_t[2 * k + 1]
-            if b >= 0 and (a < 0 or tb < ta or (tb == ta and b < a)):
-                tree[k] = b
-                tree_t[k] = tb
-            else:
-                tree[k] = a
-                tree_t[k] = ta
+            # selects, not a branch: which child wins is a coin toss the branch predictor loses
+            take_b = (b >= 0) & ((a < 0) | (tb < ta) | ((tb == ta) & (b < a)))
+            tree[k] = ti.select(take_b, b, a)
+            tree_t[k] = ti.select(take_b, tb, ta)
 
         @ti.func
         def tree_update(i):
@@ -482,21 +480,22 @@ class EventEngine:
                                 cc = ny * NCX + nx
                                 for s in range(cell_count[cc]):
                                     j = cell_list[cc, s]
-                                    if j != i:
-                                        dr = r - position_at(j, t)
-                                        dv = v - velocity_at(j, t)
-                                        b = dr.dot(dv)
-                                        # receding pairs never collide; approaching ones no sooner than
-                                        # C / (-2b) (C = |dr|^2 - sigma^2): skip those that cannot win
-                                        if b < 0.0:
-                                            sigma = R + radius[j]
-                                            if dr.dot(dr) - sigma * sigma < -2.0 * b * best:
-                                                tp = pair_contact_time(dr, dv, sigma)
-                                                if tp < best:
-                                                    best = tp
-                                                    kind = ev.PAIR
-                                                    partner = j
-                                                    pcount = ncoll[j]
+                                    dr = r - position_at(j, t)
+                                    dv = v - velocity_at(j, t)
+                                    b = dr.dot(dv)
+                                    sigma = R + radius[j]
+                                    # an approaching pair (b < 0) collides no sooner than C / (-2b)
+                                    # (C = |dr|^2 - sigma^2): skip those that cannot win.  One branch,
+                                    # rarely taken, instead of a 50:50 one on b < 0: for b >= 0 the test
+                                    # fails unless C <= 0 (a receding round-off overlap), and then
+                                    # pair_contact_time is inf, so the same events win
+                                    if (j != i) & (dr.dot(dr) - sigma * sigma < -2.0 * b * best):
+                                        tp = pair_contact_time(dr, dv, sigma)
+                                        if tp < best:
+                                            best = tp
+                                            kind = ev.PAIR
+                                            partner = j
+                                            pcount = ncoll[j]
             ev_time[i] = t + best
             ev_kind[i] = kind
             ev_partner[i] = partner

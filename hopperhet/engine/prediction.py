@@ -58,15 +58,15 @@ def cell_exit_time(r, v, lo, hi, G):
 
     Directions: 0 through x = lo, 1 through x = hi, 2 through y = lo, 3 through y = hi.
     """
-    best = INF
-    direction = -1
-    # x: straight line, only the side it moves towards (same result as the quadratic rule)
-    if v[0] < 0.0 and lo[0] > -INF:
-        best = ti.max(r[0] - lo[0], 0.0) / -v[0]
-        direction = 0
-    elif v[0] > 0.0 and hi[0] < INF:
-        best = ti.max(hi[0] - r[0], 0.0) / v[0]
-        direction = 1
+    # x: straight line, only the side it moves towards (same result as the quadratic rule),
+    # picked with selects: the sign of v_x is a coin toss to a branch predictor.  An infinite
+    # bound gives an infinite gap, so an inf time that loses.  y: the quadratic rule (selects
+    # there, four divisions instead of one, measured no faster).
+    left = v[0] < 0.0
+    speed = ti.select(left, -v[0], v[0])
+    gap = ti.select(left, ti.max(r[0] - lo[0], 0.0), ti.max(hi[0] - r[0], 0.0))
+    best = ti.select(speed > 0.0, gap / speed, INF)
+    direction = ti.select(left, 0, 1)
     if lo[1] > -INF:
         t = quadratic_first_root(-0.5 * G, v[1], r[1] - lo[1])
         if t < best:
