@@ -71,35 +71,27 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
-from bench_engine import box_overrides, machine_info  # noqa: E402
+from bench_engine import ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY, box_simulation, machine_info, warm_up  # noqa: E402
 
 C_SOURCE = HERE / "c_reference" / "edmd_box.c"
 CC = "/usr/bin/gcc"
 CFLAGS = ["-std=c99", "-O3", "-march=native", "-fno-fast-math", "-ffp-contract=off"]
 KINDS = ("pair", "wall", "cell", "stale")
 IMPLS = ("c", "c_branchy", "taichi")  # c: SELECTS=1 (engine.py at cbb5e0c), c_branchy: SELECTS=0 (at dd79a96)
-INELASTIC = ["box.gravity=1", "collisions.mu=0.8", "collisions.mu_wall=0.5"]
-ELASTIC = ["box.gravity=0", "collisions.mu=1", "collisions.mu_wall=1"]
 
 
 def cases(sizes: list[int]) -> list[dict]:
     """bench_engine.py's scaling cases and its DynamO scene (the same warm-ups)."""
-    out = [{"name": f"box_N{n}", "n": n, "area_fraction": 0.7, "overrides": INELASTIC,
+    out = [{"name": f"box_N{n}", "n": n, "area_fraction": 0.7, "overrides": INELASTIC_GRAVITY,
             "warmup_time": 0.5, "warmup_max_events": 5_000_000} for n in sizes]
-    out.append({"name": "dynamo_scene", "n": 1000, "area_fraction": 0.584, "overrides": ELASTIC,
+    out.append({"name": "dynamo_scene", "n": 1000, "area_fraction": 0.584, "overrides": ELASTIC_NO_GRAVITY,
                 "warmup_time": 1.0, "warmup_max_events": 1_000_000})
     return out
 
 
 # --------------------------------------------------------------------------- children (hopperhet)
 def _simulation(case: dict):
-    from hopperhet.config import SimulationConfig
-    from hopperhet.runtime import ensure_taichi
-    from hopperhet.simulation import Simulation
-
-    ensure_taichi(1)
-    cfg = SimulationConfig().with_overrides([*box_overrides(case["n"], case["area_fraction"]), *case["overrides"]])
-    return Simulation(cfg)
+    return box_simulation(case["n"], case["area_fraction"], case["overrides"])
 
 
 def engine_source() -> dict:
@@ -142,16 +134,7 @@ def produce(case: dict, out_dir: Path) -> dict:
     e = sim.engine
     e.run(0.0, 0)
     first = e.run(math.inf, 1)
-    warm = 0
-    while warm < case["warmup_max_events"]:
-        want = min(1_000_000, case["warmup_max_events"] - warm)
-        got = e.run(case["warmup_time"], want)
-        warm += got
-        if got < want:
-            break
-    t = float(e.clock[None])
-    e.synchronise(t)
-    e.prepare(t)
+    warm, t = warm_up(e, case["warmup_time"], case["warmup_max_events"])
     st = e.get_state()
     np.savez(out_dir / "state.npz", **st)
     write_c_input(out_dir / "state.bin", e, st)

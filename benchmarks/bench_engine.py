@@ -51,6 +51,8 @@ TARGET_SCALING = 1.5
 DYNAMO_RATE = 1.9e5
 POPPED = ("pair", "wall", "corner", "cell", "outlet", "stale")
 COLLISIONS = ("pair", "wall", "corner")
+INELASTIC_GRAVITY = ["box.gravity=1", "collisions.mu=0.8", "collisions.mu_wall=0.5"]  # the scaling box
+ELASTIC_NO_GRAVITY = ["box.gravity=0", "collisions.mu=1", "collisions.mu_wall=1"]  # DynamO's scene
 
 
 # --------------------------------------------------------------------------- machine record
@@ -104,6 +106,33 @@ def box_overrides(n: int, area_fraction: float) -> list[str]:
             f"box.area_fraction={area_fraction}", "run.total_time=1e6", "run.discard_time=0"]
 
 
+def box_simulation(n: int, area_fraction: float, overrides: list[str], general: bool = False):
+    """The benchmark box as a :class:`hopperhet.simulation.Simulation` (Taichi started, one thread)."""
+    from hopperhet.config import SimulationConfig
+    from hopperhet.runtime import ensure_taichi
+    from hopperhet.simulation import Simulation
+
+    ensure_taichi(1)
+    cfg = SimulationConfig().with_overrides([*box_overrides(n, area_fraction), *overrides])
+    return Simulation(cfg, general=general)
+
+
+def warm_up(e, warmup_time: float, max_events: float = math.inf) -> tuple[int, float]:
+    """Run engine ``e`` to ``warmup_time`` (at most ``max_events``), synchronise and prepare
+    there; returns (events run, time reached)."""
+    warm = 0
+    while warm < max_events:
+        want = int(min(1_000_000, max_events - warm))
+        got = e.run(warmup_time, want)
+        warm += got
+        if got < want:  # reached warmup_time
+            break
+    t = float(e.clock[None])
+    e.synchronise(t)
+    e.prepare(t)
+    return warm, t
+
+
 def _delta(c1: dict, c0: dict) -> dict:
     return {k: c1[k] - c0[k] for k in c1}
 
@@ -111,16 +140,11 @@ def _delta(c1: dict, c0: dict) -> dict:
 def child(case: dict) -> dict:
     """Build one scene, run it to ``warmup_time`` and time ``events`` events (in this fresh process)."""
     t_start = time.perf_counter()
-    from hopperhet.config import SimulationConfig
     from hopperhet.runtime import ensure_taichi
-    from hopperhet.simulation import Simulation
 
     ensure_taichi(1)
     t_init = time.perf_counter()
-    n = case["n"]
-    overrides = [*box_overrides(n, case["area_fraction"]), *case.get("overrides", [])]
-    cfg = SimulationConfig().with_overrides(overrides)
-    sim = Simulation(cfg, general=case.get("general", False))
+    sim = box_simulation(case["n"], case["area_fraction"], case.get("overrides", []), case.get("general", False))
     t_scene = time.perf_counter()
     sim.start()  # compiles (or loads) the synchronisation and prediction kernels
     t_started = time.perf_counter()
@@ -134,17 +158,8 @@ def child(case: dict) -> dict:
                       "start_kernels": t_started - t_scene, "event_loop_kernel": t_loop - t_started,
                       "first_event": t_first - t_loop, "to_first_event": t_first - t_start}}
     if case.get("events", 0) > 0:
-        warm = 0
         t_w0 = time.perf_counter()
-        while warm < case.get("warmup_max_events", 0):
-            want = min(1_000_000, case["warmup_max_events"] - warm)
-            got = e.run(case.get("warmup_time", 0.0), want)
-            warm += got
-            if got < want:  # reached warmup_time
-                break
-        warm_t = float(e.clock[None])
-        e.synchronise(warm_t)
-        e.prepare(warm_t)
+        warm, warm_t = warm_up(e, case.get("warmup_time", 0.0), case.get("warmup_max_events", 0))
         out["warmup"] = {"events": warm + first, "time": warm_t, "wall_s": time.perf_counter() - t_w0}
         c0 = e.event_counts()
         cpu0, w0 = time.process_time(), time.perf_counter()
@@ -216,9 +231,9 @@ def main(argv=None) -> int:
     res = record["results"]
     save = lambda: (args.out.parent.mkdir(parents=True, exist_ok=True),  # noqa: E731
                     args.out.write_text(json.dumps(record, indent=2) + "\n"))
-    inelastic = {"area_fraction": 0.7, "overrides": ["box.gravity=1", "collisions.mu=0.8", "collisions.mu_wall=0.5"],
+    inelastic = {"area_fraction": 0.7, "overrides": INELASTIC_GRAVITY,
                  "warmup_time": 0.5, "warmup_max_events": 5_000_000, "events": events}
-    elastic = {"area_fraction": 0.7, "overrides": ["box.gravity=0", "collisions.mu=1", "collisions.mu_wall=1"],
+    elastic = {"area_fraction": 0.7, "overrides": ELASTIC_NO_GRAVITY,
                "warmup_time": 0.5, "warmup_max_events": 2_000_000, "events": events}
 
     print(f"machine: {record['machine']['cpu_model']}, {record['machine']['cores']} cores, load "
@@ -229,7 +244,7 @@ def main(argv=None) -> int:
     res["dynamo_scene"] = run_child({"n": 1000, "area_fraction": 0.584, "warmup_time": 1.0,
                                      "warmup_max_events": 1_000_000, "events": max(events, 5_000_000)
                                      if not args.quick else events,
-                                     "overrides": ["box.gravity=0", "collisions.mu=1", "collisions.mu_wall=1"]})
+                                     "overrides": ELASTIC_NO_GRAVITY})
     save()
     if not args.quick:
         for label, base in (("elastic_no_gravity", elastic), ("inelastic_gravity", inelastic)):

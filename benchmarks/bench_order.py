@@ -37,10 +37,9 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from bench_engine import box_overrides, machine_info  # noqa: E402
+from bench_engine import INELASTIC_GRAVITY, box_simulation, machine_info, warm_up  # noqa: E402
 
 ORDERS = ("placement", "hilbert", "random")
-OVERRIDES = ["box.gravity=1", "collisions.mu=0.8", "collisions.mu_wall=0.5"]
 
 
 def hilbert_index(order: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -73,19 +72,10 @@ def permutation(order: str, pos: np.ndarray) -> np.ndarray:
 
 
 def child(order: str, n: int, events: int) -> dict:
-    from hopperhet.config import SimulationConfig
-    from hopperhet.runtime import ensure_taichi
-    from hopperhet.simulation import Simulation
-
-    ensure_taichi(1)
-    cfg = SimulationConfig().with_overrides([*box_overrides(n, 0.7), *OVERRIDES])
-    sim = Simulation(cfg)
+    sim = box_simulation(n, 0.7, INELASTIC_GRAVITY)
     sim.start()
     e = sim.engine
-    while e.run(0.5, 1_000_000) == 1_000_000:
-        pass
-    t = float(e.clock[None])
-    e.synchronise(t)
+    warm_up(e, 0.5)
     st = e.get_state()
     perm = permutation(order, np.asarray(st["pos"]))
     e.rebind(dataclasses.replace(e.spec, radius=np.asarray(e.spec.radius)[perm],

@@ -32,26 +32,16 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from bench_engine import box_overrides, machine_info  # noqa: E402
+from bench_engine import box_simulation, machine_info, warm_up  # noqa: E402
 
 
 def child(n: int, count: int) -> dict:
     import numpy as np
 
-    from hopperhet.config import SimulationConfig
-    from hopperhet.runtime import ensure_taichi
-    from hopperhet.simulation import Simulation
-
-    ensure_taichi(1)
-    cfg = SimulationConfig().with_overrides(box_overrides(n, 0.7))
-    sim = Simulation(cfg)
+    sim = box_simulation(n, 0.7, [])
     sim.start()
     e = sim.engine
-    while e.run(0.5, 10**7) == 10**7:
-        pass
-    t = float(e.clock[None])
-    e.synchronise(t)
-    e.prepare(t)
+    _, t = warm_up(e, 0.5)
     orders = {"sequential": (np.arange(count) % n).astype(np.int32),
               "random": np.random.default_rng(1).integers(0, n, count).astype(np.int32)}
     e.repredict(orders["random"][:100])  # compiles both kernels
