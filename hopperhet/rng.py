@@ -19,6 +19,8 @@ STREAM_SPECIES = 2
 STREAM_JITTER = 3
 STREAM_REFLECT = 4
 STREAM_INSERT = 5
+#: 6 is the simulation's insertion line (hopperhet.simulation.STREAM_INSERT_LINE)
+STREAM_NULL = 7  #: the analysis' permutation null (hopperhet.analysis.null)
 N_STREAMS = 8
 
 _M1 = np.uint64(0xBF58476D1CE4E5B9)

@@ -197,7 +197,7 @@ def test_region_from_profile_finds_the_uniform_dense_channel():
     below y = 10; a dilute layer above y = 40.  A must avoid all three and the walls."""
     rng = np.random.default_rng(1)
     n_frames, n = 50, 3000
-    y = np.concatenate([rng.uniform(10, 40, int(0.8 * n)), rng.uniform(0, 10, int(0.15 * n)),
+    y = np.concatenate([np.linspace(10, 40, int(0.8 * n)), rng.uniform(0, 10, int(0.15 * n)),
                         rng.uniform(40, 50, n - int(0.8 * n) - int(0.15 * n))])
     y = np.broadcast_to(y, (n_frames, n)) + rng.normal(0, 0.01, (n_frames, n))
     half = np.minimum(np.where(y < 10, 3.0 + y, 9.5), 9.5)  # funnel: half-width 3 at y = 0, the channel's 9.5 above
@@ -205,10 +205,35 @@ def test_region_from_profile_finds_the_uniform_dense_channel():
     vy = np.where(y < 10, -1.0 - (10 - y) * 0.3, -1.0) + rng.normal(0, 0.05, (n_frames, n))
     pos = np.stack([x, y], axis=-1)
     vel = np.stack([np.zeros_like(vy), vy], axis=-1)
-    x0, x1, y0, y1 = region_from_profile(pos, vel, np.ones((n_frames, n), bool))
+    (x0, x1, y0, y1), prof = region_from_profile(pos, vel, np.ones((n_frames, n), bool))
     wall_lo, wall_hi = x.min() - 0.5, x.max() + 0.5
     assert x0 == pytest.approx(wall_lo + 2.0) and x1 == pytest.approx(wall_hi - 2.0)
-    assert y0 >= 10.0 and y1 <= 40.0 and y1 - y0 >= 20.0
+    # the funnel's top and the free surface found, and A at least 5 d from each
+    assert 3.0 <= prof.funnel_top <= 10.0 and 38.0 <= prof.surface <= 42.0
+    assert y0 >= prof.funnel_top + 5.0 and y1 <= prof.surface - 5.0 and y1 - y0 >= 18.0
+
+
+def test_region_checks_flag_a_temperature_gradient():
+    """The same dense channel, but hot at the bottom: granular temperature 4x across A.  The
+    heuristic keeps A where T is uniform within 25%, and the checks flag a given region that
+    spans the gradient, naming the temperature."""
+    from hopperhet.analysis.region import RegionTolerances, channel_profile, check_region
+
+    rng = np.random.default_rng(2)
+    n_frames, n = 120, 4000
+    x = rng.uniform(0, 20, (n_frames, n))
+    y = rng.uniform(0, 40, (n_frames, n))
+    spread = np.where(y < 20, 0.2, 0.1)  # T = spread^2: 4x hotter below y = 20
+    vel = np.stack([rng.normal(0, 1, (n_frames, n)) * spread, -1.0 + rng.normal(0, 1, (n_frames, n)) * spread], -1)
+    pos = np.stack([x, y], axis=-1)
+    valid = np.ones((n_frames, n), bool)
+    tol = RegionTolerances(margin=0.0)
+    (_, _, y0, y1), _ = region_from_profile(pos, vel, valid, tolerances=tol)
+    assert y0 >= 20.0 - 0.01 or y1 <= 20.0 + 0.01  # on one side of the step (rows start at the lowest disk)
+    given = (2.0, 18.0, 4.0, 36.0)
+    checks = check_region(channel_profile(pos, vel, valid, given, tolerances=tol), given, tol)
+    assert not checks["passed"] and checks["failed"] == ["temperature"]
+    assert checks["temperature_deviation"] > 0.5
 
 
 def test_reads_a_file_written_by_the_io_layer(tmp_path):

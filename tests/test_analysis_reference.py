@@ -215,7 +215,8 @@ def test_kernels_match_reference(seed, velocities):
                 msd_points_per_decade=30, chunk_items=7, n_blocks=3)
     # slow/fast bands (in units of t_cross) chosen from a first run so both groups have disks
     first = run_analysis(traj, AnalysisSettings(**base))
-    lo, mid, hi = np.percentile(first.tau_c_values, [10, 50, 90]) / first.t_cross
+    # (nudged off the data: a band edge equal to a tau_R^c would test round-off, not the MSD)
+    lo, mid, hi = np.percentile(first.tau_c_values, [10, 50, 90]) * (1 + 1e-9) / first.t_cross
     settings = AnalysisSettings(**base, slow_band=(mid, hi), fast_band=(lo, mid))
     r, l_values = settings.r_values(), settings.l_values(region)
     res = run_analysis(traj, settings)

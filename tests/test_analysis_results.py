@@ -34,9 +34,10 @@ def test_save_and_load_round_trip(result, tmp_path):
         other = getattr(back, name)
         if isinstance(value, np.ndarray):
             np.testing.assert_array_equal(other, value, err_msg=name)
-        elif isinstance(value, dict) and name in ("msd", "msd_count"):
+        elif isinstance(value, dict):
+            assert set(other) == set(value), name
             for k in value:
-                np.testing.assert_array_equal(other[k], value[k], err_msg=f"{name}/{k}")
+                np.testing.assert_array_equal(np.asarray(other[k]), np.asarray(value[k]), err_msg=f"{name}/{k}")
         elif isinstance(value, float) and math.isnan(value):
             assert math.isnan(other), name
         elif isinstance(value, tuple):
@@ -84,15 +85,23 @@ def test_file_follows_the_schema(result, tmp_path):
     assert settings.r_grid == (0.05, 0.5, 0.05)
     assert set(summary) == {"r_c", "r_c_err", "xi_star", "xi_star_err", "tau_c_mean", "tau_c_mean_times_vf",
                             "v_f_mean", "t_cross", "exponent_short", "exponent_long", "censored_fraction_at_r_c",
-                            "n_t0", "n_disks_in_A_mean", "input_sha256", "xi_peak_interior"}
+                            "n_t0", "n_disks_in_A_mean", "input_sha256", "xi_peak_interior", "r_c_valid", "r_c_bound",
+                            "r_c_reason", "xi_excess_star", "xi_excess_star_err", "r_valid_max", "r_c_raw",
+                            "r_c_raw_err", "xi_star_raw", "xi_star_raw_err", "region_checks_passed"}
+    assert isinstance(summary["r_c_valid"], bool)
+    nk = result.xi_null_samples.shape[0]
+    with h5py.File(path) as f:
+        assert f["null/xi_null"].shape == (nr,) and f["null/m2_null"].shape == (nr, nl)
+        assert f["null/xi_null_samples"].shape == (nk, nr) and nk == settings.null_samples
+        assert f["region_profile/v_y"].shape == f["region_profile/temperature"].shape
 
 
 def test_xi_peak_interior_flags_a_maximum_at_the_grid_end(result):
     import dataclasses
 
-    inside = dataclasses.replace(result, r_c_grid=float(result.r[3]))
+    inside = dataclasses.replace(result, r_c_raw_grid=float(result.r[3]))
     assert inside.xi_peak_interior and inside.summary["xi_peak_interior"] is True
-    at_end = dataclasses.replace(result, r_c_grid=float(result.r[-1]))
+    at_end = dataclasses.replace(result, r_c_raw_grid=float(result.r[-1]))
     assert not at_end.xi_peak_interior and at_end.summary["xi_peak_interior"] is False
 
 

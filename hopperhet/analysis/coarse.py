@@ -2,12 +2,21 @@
 
 For an origin t0 and a disk i in A at t0 (a *centre*):
 
-    tau_R^i(r, l) = mean of tau_R^j(r) over the uncensored disks j in A at t0 with
-                    max(|x_j - x_i|, |y_j - y_i|) <= l / 2     (the l x l box on i; j = i included)
+    tau_R^i(r, l) = mean of tau_R^j(r) over the uncensored disks j in A at t0 inside the
+                    l x l box B_i(l) of centre i (j = i included)
 
-The box is clipped to A automatically, since only disks in A at t0 are counted.  At l = 1
-the value is the disk's own tau_R^i(r) by definition (MODEL.md: "l = 1 reproduces the
-single-disk value"); it is NaN when i itself is censored.  With tau_bar(r; t0) the mean
+Two box rules (``box``):
+
+* ``"clip"`` (the paper's wording): B_i(l) = {max(|x_j - x_i|, |y_j - y_i|) <= l / 2}, clipped
+  to A (only disks in A at t0 count).  A box on a disk near A's edge is partly outside A, so
+  no box ever covers A and m2(r, L) > 0 at the largest l.
+* ``"shift"``: the same l x l box slid, along each axis, just far enough to lie inside A
+  (along an axis where l exceeds A's side, it spans that side).  Every box then holds the
+  full l x l area of A, and a box with l >= both sides is all of A, where
+  tau_R^i(r, l) = tau_bar(r; t0) and m2 = 0: the paper's m2(r, L) = 0.
+
+At l = 1 the value is the disk's own tau_R^i(r) by definition (MODEL.md: "l = 1 reproduces
+the single-disk value"); it is NaN when i itself is censored.  With tau_bar(r; t0) the mean
 over uncensored disks in A at t0 and the sum over centres i uncensored at r:
 
     m2(r, l) = sum_{t0, i} (tau_R^i(r, l) - tau_bar)^2 / sum_{t0, i} (tau_R^i(r, 1) - tau_bar)^2
@@ -16,14 +25,24 @@ over uncensored disks in A at t0 and the sum over centres i uncensored at r:
                its two neighbours (kept on the grid when the peak is at a grid end);
     xi*      = the parabola's value at its vertex (xi at the grid peak when not refined).
 
+The permutation null (tau_R shuffled among the M uncensored disks of each origin, positions
+and censoring kept) has an exact expectation: the box mean of n of the M values drawn
+without replacement deviates from tau_bar by
+
+    E[(tau_R^i(r, l) - tau_bar)^2] = sigma^2 (M - n) / (n (M - 1)),   sigma^2 = (1/M) sum (tau - tau_bar)^2
+
+with n the uncensored disks in B_i(l), while the denominator of m2 is a permutation invariant.
+So m2_null = sum_{t0, i} sigma^2 (M - n_i) / (n_i (M - 1)) / denominator exactly, with no sampling.
+
 Algorithm: one kernel launch per chunk of centres (chunks never straddle a block of t0).
-Each centre computes its Chebyshev distance to every disk in A at the same t0 once, bins
-it on the l grid (the smallest l with d <= l/2) and adds the disk's crossed tau values to
-that bin; cumulative sums over bins then give every l at once, with no search per l.
-Only disks within l_max/2 in y are visited (a window of a y-sorted list).  The work is
-O(n_A^2 nr) per origin.  Each centre writes only its own values; a second kernel, parallel
-over l, sums the squared deviations and fills the histograms over the centres in a fixed
-order, so results do not depend on the thread count.
+Each centre visits every disk in A at the same t0 that a box can reach (a window of a
+y-sorted list: |dy| <= l_max / 2, or l_max when boxes shift), bins it on the l grid (the
+smallest l whose box holds it: boxes are nested in l under both rules) and adds the disk's
+crossed tau values to that bin; cumulative sums over bins then give every l at once, with
+no search per l.  The work is O(n_A^2 nr) per origin.  Each centre writes only its own
+values; a second kernel, parallel over l, sums the squared deviations (and their null
+expectation) and fills the histograms over the centres in a fixed order, so results do not
+depend on the thread count.
 """
 
 import functools
@@ -34,23 +53,64 @@ import numpy as np
 
 from ._taichi import ensure_taichi
 from .origins import Origins
+from .relaxation import segment_sum
 
 
 @functools.cache
-def _kernels():
+def _kernels(shift: bool):
     ti = ensure_taichi()
     nd = ti.types.ndarray
+
+    @ti.func
+    def in_box(c, p, lo, hi, h):
+        """p inside the side-2h interval of centre c: centred (|p - c| <= h, clipped to A by the caller),
+        or with ``shift`` slid inside [lo, hi] (all of it once 2h >= hi - lo)."""
+        inside = ti.abs(p - c) <= h
+        if ti.static(shift):
+            whole = 2.0 * h >= hi - lo
+            a = ti.min(ti.max(c - h, lo), hi - 2.0 * h)
+            inside = whole | ((p >= a) & (p <= a + 2.0 * h))
+        return inside
+
+    @ti.func
+    def centred_bin(d, l_half: ti.template(), l0, inv_step):
+        """The first bin b with d <= l_half[b] (nl when d exceeds every half side)."""
+        nl = l_half.shape[0]
+        res = nl
+        if d <= l_half[nl - 1]:
+            # a guess from the first grid spacing, corrected by walking (exact for any increasing grid)
+            b = ti.min(ti.max(ti.cast(ti.ceil((d - l0) * inv_step), ti.i32), 0), nl - 1)
+            while b > 0 and d <= l_half[b - 1]:
+                b -= 1
+            while d > l_half[b]:
+                b += 1
+            res = b
+        return res
+
+    @ti.func
+    def shifted_bin(c, p, lo, hi, l_half: ti.template(), l0, inv_step):
+        """The first bin whose slid box holds p along one axis: nested boxes, and the slid box
+        contains the clipped centred one, so walk down from the centred bin."""
+        nl = l_half.shape[0]
+        b = ti.min(centred_bin(ti.abs(p - c), l_half, l0, inv_step), nl - 1)
+        res = nl
+        if in_box(c, p, lo, hi, l_half[b]):
+            while b > 0 and in_box(c, p, lo, hi, l_half[b - 1]):
+                b -= 1
+            res = b
+        return res
 
     @ti.kernel
     def coarse_grain_chunk(pos: nd(dtype=ti.f64, ndim=2), tau: nd(dtype=ti.f64, ndim=2),
                            ncross: nd(dtype=ti.i32, ndim=1), origin: nd(dtype=ti.i32, ndim=1),
                            offsets: nd(dtype=ti.i32, ndim=1), by_y: nd(dtype=ti.i32, ndim=1),
                            y_sorted: nd(dtype=ti.f64, ndim=1), l_half: nd(dtype=ti.f64, ndim=1),
-                           inv_step: ti.f64, own_index: ti.i32,
+                           inv_step: ti.f64, bounds: nd(dtype=ti.f64, ndim=1), own_index: ti.i32,
                            first: ti.i32, count: ti.i32, out: nd(dtype=ti.f64, ndim=3),
                            cnt: nd(dtype=ti.i32, ndim=3), run: nd(dtype=ti.f64, ndim=3)):
         nr = tau.shape[1]
         nl = l_half.shape[0]
+        x0, x1, y0, y1 = bounds[0], bounds[1], bounds[2], bounds[3]
         for c in range(count):
             k = first + c
             for b in range(nl):
@@ -62,35 +122,39 @@ def _kernels():
             xk = pos[k, 0]
             yk = pos[k, 1]
             l0 = l_half[0]
-            lmax = l_half[nl - 1]
-            # the disks of origin t with |y - yk| <= lmax: a window of the y-sorted list
+            reach = l_half[nl - 1]
+            if ti.static(shift):
+                reach *= 2.0  # a slid box reaches up to 2h from its centre
+            # the disks of origin t with |y - yk| <= reach: a window of the y-sorted list
             lo = offsets[t]
             hi = offsets[t + 1]
             while lo < hi:
                 mid = (lo + hi) // 2
-                if y_sorted[mid] < yk - lmax:
+                if y_sorted[mid] < yk - reach:
                     lo = mid + 1
                 else:
                     hi = mid
             jj = lo
-            while jj < offsets[t + 1] and y_sorted[jj] <= yk + lmax:
+            while jj < offsets[t + 1] and y_sorted[jj] <= yk + reach:
                 j = by_y[jj]
                 jj += 1
-                d = ti.max(ti.abs(pos[j, 0] - xk), ti.abs(pos[j, 1] - yk))
-                if d <= lmax:
-                    # first bin b with d <= l_half[b]: a guess from the first grid spacing,
-                    # corrected by walking (exact for any increasing grid)
-                    b = ti.min(ti.max(ti.cast(ti.ceil((d - l0) * inv_step), ti.i32), 0), nl - 1)
-                    while b > 0 and d <= l_half[b - 1]:
-                        b -= 1
-                    while d > l_half[b]:
-                        b += 1
+                b = nl
+                if ti.static(shift):
+                    b = ti.max(shifted_bin(xk, pos[j, 0], x0, x1, l_half, l0, inv_step),
+                               shifted_bin(yk, pos[j, 1], y0, y1, l_half, l0, inv_step))
+                    if j == k:
+                        b = 0
+                else:
+                    b = centred_bin(ti.max(ti.abs(pos[j, 0] - xk), ti.abs(pos[j, 1] - yk)), l_half, l0, inv_step)
+                if b < nl:
                     nc = ncross[j]
                     for q in range(nc):
                         out[c, b, q] += tau[j, q]
                     cnt[c, b, nc] += 1
             # one pass over (l, r): running sums over bins give the box l_b (all bins <= b);
-            # disk j counts for r index q iff q < ncross_j, a suffix sum of cnt over ncross
+            # disk j counts for r index q iff q < ncross_j, a suffix sum of cnt over ncross.
+            # The box's uncensored count n(b, q) replaces the consumed cnt[c, b, q + 1]
+            # (1 for the own value at l = 1), for the permutation null.
             for q in range(nr):
                 run[c, 0, q] = 0.0
                 run[c, 1, q] = 0.0
@@ -104,30 +168,44 @@ def _kernels():
                     run[c, 1, q] += acc
                     n = run[c, 1, q]
                     val = ti.cast(ti.math.nan, ti.f64)
+                    used = ti.cast(n, ti.i32)
                     if b == own_index:
+                        used = 0
                         if q < nck:
                             val = tau[k, q]
+                            used = 1
                     elif n > 0:
                         val = run[c, 0, q] / n
                     out[c, b, q] = val
+                    cnt[c, b, q + 1] = used
 
     @ti.kernel
-    def accumulate_deviations(values: nd(dtype=ti.f64, ndim=3), ncross: nd(dtype=ti.i32, ndim=1),
-                              origin: nd(dtype=ti.i32, ndim=1), tau_bar: nd(dtype=ti.f64, ndim=2),
-                              first: ti.i32, count: ti.i32, dev2: nd(dtype=ti.f64, ndim=2),
-                              hist: nd(dtype=ti.i64, ndim=3), hist_lo: ti.f64, hist_width: ti.f64):
+    def accumulate_deviations(values: nd(dtype=ti.f64, ndim=3), used: nd(dtype=ti.i32, ndim=3),
+                              ncross: nd(dtype=ti.i32, ndim=1), origin: nd(dtype=ti.i32, ndim=1),
+                              tau_bar: nd(dtype=ti.f64, ndim=2), tau_var: nd(dtype=ti.f64, ndim=2),
+                              n_unc: nd(dtype=ti.i32, ndim=2), first: ti.i32, count: ti.i32,
+                              dev2: nd(dtype=ti.f64, ndim=2), null2: nd(dtype=ti.f64, ndim=2),
+                              hist: nd(dtype=ti.i64, ndim=3), hist_lo: ti.f64, hist_width: ti.f64,
+                              with_hist: ti.i32):
         nl = values.shape[1]
         nb = hist.shape[2]
-        for b in range(nl):  # each l owns its row of dev2 and hist: no atomics
+        for b in range(nl):  # each l owns its row of dev2, null2 and hist: no atomics
             for c in range(count):
                 k = first + c
                 t = origin[k]
                 for q in range(ncross[k]):
                     dev = values[c, b, q] - tau_bar[t, q]
                     dev2[q, b] += dev * dev
-                    ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
-                    ib = ti.min(ti.max(ib, 0), nb - 1)
-                    hist[q, b, ib] += 1
+                    # E over permutations of the box mean's squared deviation: n of the origin's
+                    # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1))
+                    m = n_unc[t, q]
+                    n = used[c, b, q + 1]
+                    if m > 1 and n > 0:
+                        null2[q, b] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
+                    if with_hist != 0:
+                        ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
+                        ib = ti.min(ti.max(ib, 0), nb - 1)
+                        hist[q, b, ib] += 1
 
     return coarse_grain_chunk, accumulate_deviations
 
@@ -140,30 +218,34 @@ def _l_half(l_values: np.ndarray) -> tuple[np.ndarray, int]:
     return np.ascontiguousarray(l_values / 2.0), int(own[0]) if own.size else -1
 
 
+BOXES = ("clip", "shift")
+
+
 @dataclass(frozen=True)
 class CoarseSums:
     """Per-block sums of the coarse-grained deviations.
 
     * ``numerator``   [n_blocks, nr, nl]: sum over centres of (tau_R^i(r, l) - tau_bar)^2.
     * ``denominator`` [n_blocks, nr]: the same at l = 1 (own values).
+    * ``null_numerator`` [n_blocks, nr, nl]: its exact expectation when tau_R is permuted at
+      random among the uncensored disks of each origin (:mod:`hopperhet.analysis.null`); the
+      denominator does not change under such a permutation.
     * ``hist``        [nr, nl, nbins] i64 counts of tau_R^i(r, l) - tau_bar on ``edges``.
     * ``edges``       [nbins + 1] common bin edges.
     """
 
     numerator: np.ndarray
     denominator: np.ndarray
+    null_numerator: np.ndarray
     hist: np.ndarray
     edges: np.ndarray
 
-    def m2(self, blocks: np.ndarray | None = None) -> np.ndarray:
-        """m2 [nr, nl] from all blocks (or from the blocks selected by the boolean mask ``blocks``)."""
+    def m2(self, blocks: np.ndarray | None = None, *, null: bool = False) -> np.ndarray:
+        """m2 [nr, nl] from all blocks (or from the blocks selected by the boolean mask ``blocks``);
+        ``null``: the permutation null's m2 instead."""
         sel = slice(None) if blocks is None else blocks
-        num = self.numerator[sel].sum(axis=0)
-        den = self.denominator[sel].sum(axis=0)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = num / den[:, None]
-        out[den <= 0] = np.nan
-        return out
+        num = (self.null_numerator if null else self.numerator)[sel].sum(axis=0)
+        return ratio_m2(num, self.denominator[sel].sum(axis=0))
 
     def density(self) -> np.ndarray:
         """[nr, nl, nbins] histograms normalised as densities (integral 1; NaN where empty)."""
@@ -173,6 +255,14 @@ class CoarseSums:
             out = self.hist / (total * widths)
         out[np.broadcast_to(total == 0, out.shape)] = np.nan
         return out
+
+
+def ratio_m2(numerator: np.ndarray, denominator: np.ndarray) -> np.ndarray:
+    """m2 [nr, nl] = numerator [nr, nl] / denominator [nr] (NaN where the denominator is 0)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = numerator / denominator[:, None]
+    out[denominator <= 0] = np.nan
+    return out
 
 
 def deviation_range(tau: np.ndarray, tau_bar: np.ndarray, origins: Origins) -> tuple[float, float]:
@@ -186,6 +276,20 @@ def deviation_range(tau: np.ndarray, tau_bar: np.ndarray, origins: Origins) -> t
     if hi <= lo:
         lo, hi = lo - 0.5, hi + 0.5
     return lo, hi
+
+
+def origin_moments(tau: np.ndarray, origins: Origins) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(tau_bar, sigma^2, M), each [n_t0, nr]: the mean, the population variance (1/M) and the
+    number M of the uncensored values of each origin."""
+    finite = np.isfinite(tau)
+    counts = segment_sum(finite.astype(np.int64), origins.offsets)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = segment_sum(np.where(finite, tau, 0.0), origins.offsets) / counts
+        dev = np.where(finite, tau - mean[origins.origin], 0.0)
+        var = segment_sum(dev * dev, origins.offsets) / counts
+    mean[counts == 0] = np.nan
+    var[counts == 0] = 0.0
+    return mean, var, counts.astype(np.int32)
 
 
 def _chunks(origins: Origins, block_of_origin: np.ndarray, chunk_items: int):
@@ -205,12 +309,17 @@ def _chunks(origins: Origins, block_of_origin: np.ndarray, chunk_items: int):
 
 
 def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origins: Origins,
-                l_values: np.ndarray, block_of_origin: np.ndarray, n_blocks: int, *, nbins: int = 100,
-                chunk_items: int = 4096, progress: Callable[[float], None] | None = None) -> CoarseSums:
-    """Accumulate m2 numerators/denominators per block and the histograms (see module docstring).
+                l_values: np.ndarray, block_of_origin: np.ndarray, n_blocks: int, *, box: str = "clip",
+                region=None, nbins: int = 100, histograms: bool = True, chunk_items: int = 4096,
+                progress: Callable[[float], None] | None = None) -> CoarseSums:
+    """Accumulate m2 numerators/denominators per block, the permutation null's expected
+    numerators and the histograms (see module docstring).
 
-    ``tau`` [n_items, nr], ``ncross`` [n_items], ``tau_bar`` [n_t0, nr], ``l_values`` [nl],
-    ``block_of_origin`` [n_t0] int in [0, n_blocks).  ``progress(fraction)`` after each chunk.
+    ``tau`` [n_items, nr], ``ncross`` [n_items], ``tau_bar`` [n_t0, nr] (the per-origin mean of
+    the uncensored values, as :func:`origin_moments` gives it), ``l_values`` [nl],
+    ``block_of_origin`` [n_t0] int in [0, n_blocks).  ``box``: "clip" or "shift" (module
+    docstring); "shift" needs ``region``.  ``histograms=False`` skips them (``hist`` all 0).
+    ``progress(fraction)`` after each chunk.
     """
     l_half, own = _l_half(l_values)
     nr, nl = tau.shape[1], l_half.size
@@ -219,22 +328,27 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     edges = lo + width * np.arange(nbins + 1)
     edges[-1] = hi
     num = np.zeros((n_blocks, nr, nl))
+    null = np.zeros((n_blocks, nr, nl))
     den = np.zeros((n_blocks, nr))
     hist = np.zeros((nr, nl, nbins), np.int64)
     chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
     out = np.empty((chunk_cap, nl, nr))
     cnt = np.empty((chunk_cap, nl, nr + 1), np.int32)
     run = np.empty((chunk_cap, 2, nr))
-    args = _common_args(tau, ncross, origins, l_half)
-    values_kernel, deviations_kernel = _kernels()
+    args = _common_args(tau, ncross, origins, l_half, region)
+    values_kernel, deviations_kernel = _kernels(_shift(box, region))
     ncross = np.ascontiguousarray(ncross, dtype=np.int32)
     tau_bar = np.ascontiguousarray(tau_bar)
+    _, tau_var, n_unc = origin_moments(tau, origins)
     done = 0
     for block, first, count in _chunks(origins, block_of_origin, chunk_cap):
         values_kernel(*args, own, first, count, out, cnt, run)
         dev2 = np.zeros((nr, nl))
-        deviations_kernel(out, ncross, origins.origin, tau_bar, first, count, dev2, hist, lo, width)
+        null2 = np.zeros((nr, nl))
+        deviations_kernel(out, cnt, ncross, origins.origin, tau_bar, tau_var, n_unc, first, count, dev2, null2,
+                          hist, lo, width, int(histograms))
         num[block] += dev2
+        null[block] += null2
         if own < 0:
             dev = tau[first:first + count] - tau_bar[origins.origin[first:first + count]]
             den[block] += np.where(np.isfinite(dev), dev * dev, 0.0).sum(axis=0)
@@ -243,11 +357,11 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
             progress(done / max(origins.n_items, 1))
     if own >= 0:
         den = num[:, :, own].copy()
-    return CoarseSums(numerator=num, denominator=den, hist=hist, edges=edges)
+    return CoarseSums(numerator=num, denominator=den, null_numerator=null, hist=hist, edges=edges)
 
 
 def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_values: np.ndarray,
-                  origin_index: int) -> np.ndarray:
+                  origin_index: int, *, box: str = "clip", region=None) -> np.ndarray:
     """tau_R^i(r, l) [n_A, nr, nl] for the disks in A at one origin (for the maps), any l order."""
     l_values = np.asarray(l_values, dtype=np.float64)
     order = np.argsort(l_values)
@@ -260,19 +374,29 @@ def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_value
     cnt = np.empty((max(count, 1), l_half.size, nr + 1), np.int32)
     run = np.empty((max(count, 1), 2, nr))
     if count:
-        _kernels()[0](*_common_args(tau, ncross, origins, l_half), own, first, count, out, cnt, run)
+        _kernels(_shift(box, region))[0](*_common_args(tau, ncross, origins, l_half, region), own, first, count,
+                                         out, cnt, run)
     values = out[:count][:, inverse, :]  # sorted order
     result = np.empty_like(values)
     result[:, order, :] = values
     return result.transpose(0, 2, 1).copy()
 
 
-def _common_args(tau, ncross, origins: Origins, l_half):
+def _shift(box: str, region) -> bool:
+    if box not in BOXES:
+        raise ValueError(f"box = {box!r}: expected one of {', '.join(BOXES)}")
+    if box == "shift" and region is None:
+        raise ValueError("box = 'shift' needs the region the boxes slide in")
+    return box == "shift"
+
+
+def _common_args(tau, ncross, origins: Origins, l_half, region):
     inv_step = 1.0 / (l_half[1] - l_half[0]) if l_half.size > 1 else 0.0
     by_y = np.lexsort((origins.position[:, 1], origins.origin)).astype(np.int32)  # y order within each origin
     y_sorted = np.ascontiguousarray(origins.position[by_y, 1])
+    bounds = np.asarray((0.0, 0.0, 0.0, 0.0) if region is None else region, dtype=np.float64)
     return (origins.position, np.ascontiguousarray(tau), np.ascontiguousarray(ncross, dtype=np.int32),
-            origins.origin, origins.offsets, by_y, y_sorted, l_half, inv_step)
+            origins.origin, origins.offsets, by_y, y_sorted, l_half, inv_step, bounds)
 
 
 # ------------------------------------------------------------------------ xi, r_c, xi*

@@ -15,19 +15,21 @@ from typing import Callable
 
 import numpy as np
 
-from . import coarse, flow, msd as msd_mod, relaxation
+from . import coarse, flow, msd as msd_mod, null, relaxation, static
 from .fits import fit_power_law
 from .origins import Origins, build_origins, origin_frames
-from .region import in_region, region_from_profile, region_side_lengths
+from .region import (RegionTolerances, channel_profile, check_region, in_region, region_from_profile,
+                     region_side_lengths)
 from .results import AnalysisResult
 from .settings import AnalysisSettings
+from .significance import estimate_peak, valid_r
 from .trajectory import Trajectory, file_sha256, load_trajectory
 from .uncertainty import block_of_origin, jackknife
 
 Progress = Callable[[str, float], None]
 
 # share of the total run time per stage, for the progress fraction
-_STAGES = (("flow", 0.04), ("relaxation", 0.16), ("coarse", 0.6), ("msd", 0.18), ("maps", 0.02))
+_STAGES = (("flow", 0.04), ("relaxation", 0.1), ("coarse", 0.4), ("null", 0.3), ("msd", 0.14), ("maps", 0.02))
 
 
 class _Reporter:
@@ -57,17 +59,27 @@ class AnalysisError(ValueError):
 
 
 def choose_region(traj: Trajectory, settings: AnalysisSettings, velocities, valid) -> tuple[tuple, str]:
-    """(region, where it came from): settings, else the file, else the flow heuristic."""
+    """(region, where it came from): the settings' region, else the record's (region_source
+    "file", when it has one), else the flow heuristic with every check (the v_y-only heuristic
+    when no row passes them all, which the region checks then flag)."""
     if settings.region is not None:
         return settings.region, "settings"
-    if traj.region is not None:
+    if settings.region_source == "file" and traj.region is not None:
         return traj.region, "file"
     d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
+    tol = settings.region_tolerances()
     try:
-        return region_from_profile(traj.positions, velocities, valid, diameter=d), "flow heuristic"
-    except ValueError as exc:
-        raise AnalysisError(f"no analysis region given and none found from the flow ({exc}); pass one",
-                            option="region") from None
+        return region_from_profile(traj.positions, velocities, valid, diameter=d, diameters=traj.diameters,
+                                   tolerances=tol)[0], "flow heuristic"
+    except ValueError as first:
+        loose = RegionTolerances(v_y=tol.v_y, margin=0.0, bin_height=tol.bin_height)
+        try:
+            region = region_from_profile(traj.positions, velocities, valid, diameter=d, diameters=traj.diameters,
+                                         tolerances=loose, uniform=("v_y",))[0]
+        except ValueError as exc:
+            raise AnalysisError(f"no analysis region given and none found from the flow ({exc}); pass one",
+                                option="region") from None
+        return region, f"flow heuristic, v_y only ({first})"
 
 
 @dataclass(frozen=True)
@@ -81,6 +93,9 @@ class Prepared:
     steps: np.ndarray
     origins: Origins
     followed: np.ndarray  #: [F, N] bool, flow.step_ok: disk followed from frame f-1 into f
+    follow_region: tuple[float, float, float, float]
+    profile: dict  #: the region's row profile (region.Profile.to_dict)
+    checks: dict  #: region.check_region of A
 
 
 def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
@@ -95,11 +110,18 @@ def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
     vel, vel_ok = flow.disk_velocities(traj.positions, traj.times, present, reinserted, traj.velocities,
                                        settings.velocity_source)
     region, region_source = choose_region(traj, settings, vel, vel_ok)
+    d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
+    tol = settings.region_tolerances()
+    profile = channel_profile(traj.positions, vel, vel_ok, region, diameter=d, diameters=traj.diameters, tolerances=tol)
+    checks = check_region(profile, region, tol)
     in_a = in_region(traj.positions, region) & present
     v_f, _ = flow.flow_velocity(vel, vel_ok, in_a)
     del vel, vel_ok
     steps = flow.flow_subtracted_steps(traj.positions, traj.times, v_f)
     follow = settings.follow_region
+    if follow is None and settings.follow == "extended":
+        m = settings.follow_margin * d
+        follow = (region[0], region[1], region[2] - m, region[3] + m)
     if follow is not None and not (follow[0] <= region[0] and follow[1] >= region[1] and follow[2] <= region[2]
                                    and follow[3] >= region[3]):
         raise AnalysisError(f"follow_region {tuple(follow)} does not contain the analysis region {tuple(region)}",
@@ -116,7 +138,8 @@ def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
     origins = build_origins(in_a, ends, traj.positions, t0_frames)
     if origins.n_items == 0:
         raise AnalysisError(f"no disk is present in the region {region} at any time origin", option="region")
-    return Prepared(region, region_source, v_f, steps, origins, ok)
+    return Prepared(region, region_source, v_f, steps, origins, ok, tuple(region if follow is None else follow),
+                    profile.to_dict(), checks)
 
 
 def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, progress: Progress | None = None,
@@ -140,21 +163,25 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
 
     report.stage("relaxation")
     tau, ncross = relaxation.first_passage_times(traj.times, prep.steps, origins, r)
-    tau_bar = relaxation.mean_per_origin(tau, origins)
     censored_fraction, n_samples = relaxation.censoring(ncross, r.size)
-
-    report.stage("coarse")
     blocks, n_blocks = block_of_origin(origins.n_t0, settings.n_blocks)
-    sums = coarse.coarse_sums(tau, ncross, tau_bar, origins, l_values, blocks, n_blocks,
-                              nbins=settings.hist_bins, chunk_items=settings.chunk_items,
-                              progress=lambda fr: report.stage("coarse", fr))
-    m2 = sums.m2()
-    xi = coarse.xi_of_r(m2, l_values)
-    peak = coarse.xi_peak(r, xi)
-    errors = jackknife(sums, r, l_values)
+    valid = valid_r(censored_fraction, settings.c_max)
+
+    n_estimates = 2 if settings.subtract_static else 1
+    main = _xi_estimate(tau, ncross, origins, r, l_values, valid, blocks, n_blocks, settings, prep.region, report,
+                        histograms=True, share=(0.0, 1.0 / n_estimates))
+    static_removed = None
+    if settings.subtract_static:
+        smap = static.static_map(tau, origins, prep.region, settings.static_cell)
+        est = _xi_estimate(static.remove_static(tau, smap), ncross, origins, r, l_values, valid, blocks, n_blocks,
+                           settings, prep.region, report, histograms=False, share=(0.5, 0.5))
+        static_removed = {k: est[k] for k in _STATIC_KEYS}
+        static_removed.update(explained_variance=smap.explained, map=smap.values, map_x_edges=smap.x_edges,
+                              map_y_edges=smap.y_edges)
+    tau_bar, sums = main.pop("tau_bar"), main.pop("sums")
 
     report.stage("msd")
-    mob = _mobility(traj, prep, settings, peak.r_c)
+    mob = _mobility(traj, prep, settings, main["r_c"])
     tau_c_items = mob.pop("tau_c_items")
 
     report.stage("maps")
@@ -164,23 +191,81 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
     diam = np.full(hi - lo, np.nan) if traj.diameters is None else traj.diameters[origins.disk[lo:hi]]
     velocity_used = ("recorded" if traj.velocities is not None and settings.velocity_source != "finite_difference"
                      else "finite_difference")
+    warnings = _warnings(main, prep, settings)
     result = AnalysisResult(
         r=r, l=l_values, t0_frames=origins.t0_frames.astype(np.int64), region=tuple(prep.region),
         flow_time=np.array(traj.times), v_f=prep.v_f,
         tau_mean=tau_bar, censored_fraction=censored_fraction, n_samples=n_samples,
-        m2=m2, xi=xi, xi_err=errors.xi, r_c=peak.r_c, r_c_err=errors.r_c, r_c_grid=peak.r_c_grid,
-        xi_star=peak.xi_star, xi_star_err=errors.xi_star,
         hist_edges=sums.edges, hist_density=sums.density(),
         map_frame=int(origins.t0_frames[mid]), map_positions=origins.position[lo:hi].copy(),
         map_diameter=np.asarray(diam, dtype=np.float64), map_tau=tau[lo:hi].copy(),
-        map_tau_cg=coarse.coarse_values(tau, ncross, origins, map_l, mid), map_l=map_l,
-        n_t0=origins.n_t0, n_disks_in_A_mean=float(origins.counts().mean()),
-        settings=_settings_dict(settings, prep.region, prep.region_source, l_values, velocity_used),
+        map_tau_cg=coarse.coarse_values(tau, ncross, origins, map_l, mid, box=settings.box, region=prep.region),
+        map_l=map_l, n_t0=origins.n_t0, n_disks_in_A_mean=float(origins.counts().mean()),
+        settings=_settings_dict(settings, prep, l_values, velocity_used),
         input_path=traj.source, input_sha256=input_sha256, hopperhet_version=__version__,
-        map_disk=origins.disk[lo:hi].astype(np.int64), map_tau_c=tau_c_items[lo:hi].copy(), **mob,
+        map_disk=origins.disk[lo:hi].astype(np.int64), map_tau_c=tau_c_items[lo:hi].copy(),
+        region_profile=prep.profile, region_checks=prep.checks, static_removed=static_removed,
+        warnings=tuple(warnings), **main, **mob,
     )
     report.finish()
     return result
+
+
+#: what the static-removed estimate keeps (AnalysisResult.static_removed)
+_STATIC_KEYS = ("m2", "xi", "xi_err", "xi_null", "xi_null_sd", "xi_excess", "xi_excess_err", "r_c", "r_c_err",
+                "r_c_grid", "xi_star", "xi_star_err", "xi_excess_star", "xi_excess_star_err", "r_c_valid",
+                "r_c_bound", "r_c_reason", "r_c_raw", "xi_star_raw")
+
+
+def _xi_estimate(tau, ncross, origins: Origins, r, l_values, valid, blocks, n_blocks, settings: AnalysisSettings,
+                 region, report: _Reporter, *, histograms: bool, share: tuple[float, float]) -> dict:
+    """m2, xi, the permutation null, the corrected and the paper's peaks, and their jackknife
+    errors for one tau [n_items, nr] (AnalysisResult fields, plus ``tau_bar`` and ``sums``).
+    ``share`` (start, width) of the coarse and null stages' progress."""
+    start, width = share
+    tau_bar = relaxation.mean_per_origin(tau, origins)
+    sums = coarse.coarse_sums(tau, ncross, tau_bar, origins, l_values, blocks, n_blocks, box=settings.box,
+                              region=region, nbins=settings.hist_bins, histograms=histograms,
+                              chunk_items=settings.chunk_items,
+                              progress=lambda fr: report.stage("coarse", start + width * fr))
+    m2, m2_null = sums.m2(), sums.m2(null=True)
+    xi, xi_null = coarse.xi_of_r(m2, l_values), coarse.xi_of_r(m2_null, l_values)
+    report.stage("null", start)
+    samples = null.sampled_null_xi(tau, ncross, tau_bar, origins, l_values, sums.denominator.sum(axis=0),
+                                   settings.null_samples, settings.null_seed, box=settings.box, region=region,
+                                   chunk_items=settings.chunk_items,
+                                   progress=lambda fr: report.stage("null", start + width * fr))
+    errors = jackknife(sums, r, l_values, valid)
+    peak = estimate_peak(r, xi, xi_null, valid, errors.xi_excess, samples.sd if samples.k > 1 else None)
+    raw = coarse.xi_peak(r, xi)
+    return dict(
+        tau_bar=tau_bar, sums=sums, m2=m2, m2_null=m2_null, xi=xi, xi_err=errors.xi, xi_null=xi_null,
+        xi_null_sd=samples.sd, xi_null_samples=samples.xi, xi_excess=xi - xi_null, xi_excess_err=errors.xi_excess,
+        r_c=peak.r_c, r_c_err=errors.r_c, r_c_grid=peak.r_c_grid, xi_star=peak.xi_star, xi_star_err=errors.xi_star,
+        xi_excess_star=peak.xi_excess_star, xi_excess_star_err=errors.xi_excess_star, r_c_valid=peak.valid,
+        r_c_bound=peak.bound, r_c_reason=peak.reason, r_valid_max=peak.r_valid,
+        r_c_raw=raw.r_c, r_c_raw_err=errors.r_c_raw, r_c_raw_grid=raw.r_c_grid, xi_star_raw=raw.xi_star,
+        xi_star_raw_err=errors.xi_star_raw)
+
+
+def _warnings(main: dict, prep: Prepared, settings: AnalysisSettings) -> list[str]:
+    """One line per thing the reader of the summary must know (the CLI prints them)."""
+    out = []
+    if not main["r_c_valid"]:
+        out.append(f"r_c is not measured: {main['r_c_reason']}; r_c and xi* are bounds (r_c_bound = "
+                   f"{main['r_c_bound']!r}), not a peak")
+    if not prep.checks["passed"]:
+        tol = prep.checks["tolerances"]
+        parts = []
+        for name in prep.checks["failed"]:
+            if name.endswith("margin"):
+                parts.append(f"{name.replace('_', ' ')} {prep.checks[name]:.3g} d < {tol['margin']:g} d")
+            else:
+                parts.append(f"{name.replace('_', ' ')} varies by {prep.checks[name + '_deviation']:.0%} "
+                             f"(tolerance {tol[name]:.0%})")
+        out.append(f"the analysis region {tuple(round(v, 6) for v in prep.region)} ({prep.region_source}) fails the "
+                   f"region checks: {'; '.join(parts)}")
+    return out
 
 
 def _mobility(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, r_c: float) -> dict:
@@ -246,12 +331,14 @@ def _group_bits(tau_c: np.ndarray, t_cross: float, settings: AnalysisSettings) -
     return bits
 
 
-def _settings_dict(settings: AnalysisSettings, region, region_source: str, l_values, velocity_used: str) -> dict:
+def _settings_dict(settings: AnalysisSettings, prep: Prepared, l_values, velocity_used: str) -> dict:
     import dataclasses
     import json
 
     d = json.loads(json.dumps(dataclasses.asdict(settings)))  # plain JSON types, as a file gives back
-    d["resolved"] = {"region": list(region), "region_source": region_source,
+    d["resolved"] = {"region": list(prep.region), "region_source": prep.region_source,
+                     "follow_region": list(prep.follow_region),
+                     "follow": "follow_region" if settings.follow_region is not None else settings.follow,
                      "l_values": [float(v) for v in l_values],
                      "interpolation": "linear in time of |R| between snapshots",
                      "velocity": velocity_used}

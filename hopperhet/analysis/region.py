@@ -1,13 +1,15 @@
 """The analysis region A: a rectangle (x0, x1, y0, y1) and the heuristic that finds one.
 
 MODEL.md: A lies in the vertical channel, away from the funnel, the free surface and the
-walls (about 2 d from each wall), where the time-averaged v_y is uniform within ~10%.  The
+walls (about 2 d from each wall), where the time-averaged v_y, granular temperature and area
+fraction are uniform within stated tolerances (:class:`RegionTolerances`).  The
 simulator may store one in the run file (``/parameters/analysis_region``); otherwise
 :func:`region_from_flow` estimates it from the record, and the user can always override it.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -68,36 +70,153 @@ def region_from_flow(traj, *, velocity_source: str = "auto", **options) -> Regio
     vel, valid = disk_velocities(traj.positions, traj.times, traj.present_mask(), traj.reinserted_mask(),
                                  traj.velocities, velocity_source)
     d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
-    return region_from_profile(traj.positions, vel, valid, diameter=d, **options)
+    return region_from_profile(traj.positions, vel, valid, diameter=d, diameters=traj.diameters, **options)[0]
+
+
+@dataclass(frozen=True)
+class RegionTolerances:
+    """What a region A must satisfy (MODEL.md "Analysis"; the regime criteria of the README).
+
+    Each row of A (bins of ``bin_height`` d over A's x band) must have its time-averaged v_y,
+    granular temperature and area fraction within ``v_y``, ``temperature`` and
+    ``area_fraction`` (relative) of the median over A's rows, and A must lie at least
+    ``margin`` d below the free surface and above the funnel.
+    """
+
+    v_y: float = 0.10
+    temperature: float = 0.25
+    area_fraction: float = 0.03
+    margin: float = 5.0
+    bin_height: float = 2.0
+
+    def __post_init__(self):
+        for name in ("v_y", "temperature", "area_fraction", "margin", "bin_height"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0) or (name == "bin_height" and v <= 0):
+                raise ValueError(f"region tolerance {name} = {v!r}: expected a finite number >= 0 (bin_height > 0)")
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Time-averaged rows of the channel over an x band [x0, x1] (one row per ``y_edges`` bin).
+
+    ``count`` samples (disk-frames) per row; ``v_y`` their mean v_y; ``temperature`` the
+    granular temperature <|v - <v>_row|^2> / 2 (fluctuations about the row's time-averaged
+    velocity); ``area_fraction`` the disks' area with centres in the row over the row's area,
+    per frame; ``full`` rows whose disks reach within d of both walls (not the funnel);
+    ``surface`` the top of the highest row at >= half the densest row's area fraction;
+    ``funnel_top`` the bottom of the lowest full-width row (NaN when not found).
+    """
+
+    x0: float
+    x1: float
+    y_edges: np.ndarray
+    count: np.ndarray
+    v_y: np.ndarray
+    temperature: np.ndarray
+    area_fraction: np.ndarray
+    full: np.ndarray
+    surface: float
+    funnel_top: float
+
+    def to_dict(self) -> dict:
+        return {"x_band": [self.x0, self.x1], "y_edges": self.y_edges, "count": self.count, "v_y": self.v_y,
+                "temperature": self.temperature, "area_fraction": self.area_fraction,
+                "full_width": self.full.astype(np.int8), "surface": self.surface, "funnel_top": self.funnel_top}
+
+
+def flow_profile(positions: np.ndarray, velocities: np.ndarray, valid: np.ndarray, diameters: np.ndarray | None,
+                 *, x0: float, x1: float, y_edges: np.ndarray, diameter: float = 1.0) -> Profile:
+    """The :class:`Profile` of the samples ``valid`` [F, N] (positions, velocities [F, N, 2])."""
+    n_frames = positions.shape[0]
+    pos = positions[valid]
+    vel = velocities[valid]
+    diam = np.broadcast_to(np.ones(positions.shape[1]) if diameters is None else diameters, valid.shape)[valid]
+    x_min, x_max = float(pos[:, 0].min()), float(pos[:, 0].max())
+    nb = len(y_edges) - 1
+    b = np.searchsorted(y_edges, pos[:, 1], side="right") - 1
+    inside = (b >= 0) & (b < nb)
+    band = inside & (pos[:, 0] >= x0) & (pos[:, 0] <= x1)
+    bb = b[band]
+    count = np.bincount(bb, minlength=nb).astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        vx = np.bincount(bb, weights=vel[band, 0], minlength=nb) / count
+        vy = np.bincount(bb, weights=vel[band, 1], minlength=nb) / count
+        fluct = (vel[band, 0] - vx[bb]) ** 2 + (vel[band, 1] - vy[bb]) ** 2
+        temp = 0.5 * np.bincount(bb, weights=fluct, minlength=nb) / count
+    area = np.bincount(bb, weights=0.25 * math.pi * diam[band] ** 2, minlength=nb)
+    phi = area / (n_frames * (x1 - x0) * np.diff(y_edges))
+    xlo = np.full(nb, np.inf)
+    xhi = np.full(nb, -np.inf)
+    np.minimum.at(xlo, b[inside], pos[inside, 0])
+    np.maximum.at(xhi, b[inside], pos[inside, 0])
+    full = (xlo <= x_min + diameter) & (xhi >= x_max - diameter)
+    dense = np.flatnonzero(phi >= 0.5 * phi.max()) if np.any(phi > 0) else np.zeros(0, int)
+    surface = float(y_edges[dense[-1] + 1]) if dense.size else math.nan
+    full_idx = np.flatnonzero(full & (count > 0))
+    funnel = float(y_edges[full_idx[0]]) if full_idx.size else math.nan
+    return Profile(float(x0), float(x1), np.asarray(y_edges, dtype=np.float64), count.astype(np.int64), vy, temp,
+                   phi, full, surface, funnel)
+
+
+def _deviation(values: np.ndarray) -> float:
+    ref = float(np.median(values))
+    return float(np.max(np.abs(values - ref)) / abs(ref)) if ref != 0 else math.inf
+
+
+def check_region(profile: Profile, region: Region, tol: RegionTolerances) -> dict:
+    """The checks of ``region`` (its rows in ``profile``): each quantity's largest relative
+    deviation from its median over the rows, the margins (d) to the free surface and the
+    funnel, and which checks passed (``failed`` lists the names of those that did not)."""
+    x0, x1, y0, y1 = region
+    mid = 0.5 * (profile.y_edges[:-1] + profile.y_edges[1:])
+    rows = (mid >= y0) & (mid <= y1) & (profile.count > 0)
+    out: dict = {"tolerances": {"v_y": tol.v_y, "temperature": tol.temperature, "area_fraction": tol.area_fraction,
+                                "margin": tol.margin}}
+    failed = []
+    for name, values in (("v_y", profile.v_y), ("temperature", profile.temperature),
+                         ("area_fraction", profile.area_fraction)):
+        dev = _deviation(values[rows]) if rows.any() else math.nan
+        out[f"{name}_deviation"] = dev
+        if not dev <= getattr(tol, name):
+            failed.append(name)
+    out["surface_margin"] = profile.surface - y1
+    out["funnel_margin"] = y0 - profile.funnel_top
+    for name in ("surface_margin", "funnel_margin"):
+        if not out[name] >= tol.margin:
+            failed.append(name)
+    out["failed"] = failed
+    out["passed"] = not failed
+    return out
 
 
 def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np.ndarray, *,
-                        diameter: float = 1.0, wall_margin: float = 2.0, bin_height: float = 2.0,
-                        tolerance: float = 0.1, dense_fraction: float = 0.5) -> Region:
-    """Estimate the analysis region from a record (documented heuristic, *assumed*).
+                        diameter: float = 1.0, diameters: np.ndarray | None = None, wall_margin: float = 2.0,
+                        tolerances: RegionTolerances | None = None, dense_fraction: float = 0.5,
+                        uniform: tuple[str, ...] = ("v_y", "temperature", "area_fraction")) -> tuple[Region, Profile]:
+    """Estimate the analysis region from a record (documented heuristic, *assumed*): (A, profile).
 
     Inputs: ``positions`` and ``velocities`` [F, N, 2], ``valid`` [F, N] bool (disk present
-    with a known velocity).  ``diameter`` d sets the length scale (margins in units of d).
+    with a known velocity); ``diameter`` d sets the length scale (margins in units of d),
+    ``diameters`` [N] the disks' (for the area fraction; 1 if None).
 
     1. Walls: the channel's side walls are taken at x_min - d/2 and x_max + d/2, from the
        extreme x of all valid disk centres; A spans x0 = wall_lo + wall_margin d to
        x1 = wall_hi - wall_margin d.
-    2. The band [x0, x1] is cut into horizontal bins of height ``bin_height`` d.  A bin is
-       *full width* when disks in it reach within d of both walls over the record (this
-       excludes the funnel, where walls close in), and *dense* when its time-averaged number
-       density is at least ``dense_fraction`` of the densest bin (this excludes the free
-       surface and the dilute outlet jet).
-    3. v_ref is the median over full-width dense bins of the time-averaged v_y; a bin is
-       *uniform* when |<v_y> - v_ref| <= tolerance |v_ref| (all bins are uniform when
-       |v_ref| is below 1e-12 * (x1 - x0), i.e. no net flow).
-    4. A is the longest contiguous run of full-width, dense, uniform bins, trimmed by one
-       bin at each end when the run has at least 4 bins (away from the funnel and the
-       surface).
+    2. The band [x0, x1] is cut into rows of ``tolerances.bin_height`` d (:func:`flow_profile`).
+       A row is a candidate when it is *full width* (disks reach within d of both walls:
+       not the funnel), *dense* (area fraction >= ``dense_fraction`` of the densest row's:
+       not the free surface nor the outlet jet) and at least ``tolerances.margin`` d above
+       the funnel's top and below the free surface.
+    3. A is the longest contiguous run of candidate rows in which every quantity of
+       ``uniform`` (v_y, granular temperature, area fraction) stays within its tolerance of its
+       median over the run (:func:`uniform_run`; v_y is not tested where there is no net
+       flow, |median| below 1e-12 (x1 - x0)): the same test :func:`check_region` applies.
 
-    Raises ValueError when no bin qualifies.
+    Raises ValueError when no row qualifies; the message says which condition removed them.
     """
+    tol = RegionTolerances() if tolerances is None else tolerances
     pos = positions[valid]
-    vel = velocities[valid]
     if pos.shape[0] == 0:
         raise ValueError("no valid disk positions to estimate a region from")
     d = float(diameter)
@@ -105,32 +224,71 @@ def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np
     wall_lo, wall_hi = x_min - d / 2, x_max + d / 2
     x0, x1 = wall_lo + wall_margin * d, wall_hi - wall_margin * d
     if not x0 < x1:
-        raise ValueError(f"channel {wall_lo:g}..{wall_hi:g} is too narrow for {wall_margin:g} d margins")
+        raise ValueError(f"channel {wall_lo:g}..{wall_hi:g} is too narrow for {wall_margin:g} d wall margins")
     y_min, y_max = float(pos[:, 1].min()), float(pos[:, 1].max())
-    h = bin_height * d
+    h = tol.bin_height * d
     n_bins = max(1, int(math.ceil((y_max - y_min) / h)))
     edges = y_min + h * np.arange(n_bins + 1)
-    b = np.clip(((pos[:, 1] - y_min) // h).astype(np.int64), 0, n_bins - 1)
-    band = (pos[:, 0] >= x0) & (pos[:, 0] <= x1)
-    counts = np.bincount(b[band], minlength=n_bins).astype(np.float64)
-    vy_sum = np.bincount(b[band], weights=vel[band, 1], minlength=n_bins)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        vy = vy_sum / counts
-    xlo_bin = np.full(n_bins, np.inf)
-    xhi_bin = np.full(n_bins, -np.inf)
-    np.minimum.at(xlo_bin, b, pos[:, 0])
-    np.maximum.at(xhi_bin, b, pos[:, 0])
-    full = (xlo_bin <= x_min + d) & (xhi_bin >= x_max - d)
-    dense = counts >= dense_fraction * counts.max()
-    ok = full & dense & (counts > 0)
+    edges[-1] = max(edges[-1], y_max)
+    prof = flow_profile(positions, velocities, valid, diameters, x0=x0, x1=x1, y_edges=edges, diameter=d)
+    phi = prof.area_fraction
+    ok = prof.full & (prof.count > 0) & (phi >= dense_fraction * phi.max())
     if not ok.any():
         raise ValueError("no full-width dense part of the channel found")
-    v_ref = float(np.median(vy[ok]))
-    if abs(v_ref) > 1e-12 * (x1 - x0):
-        ok &= np.abs(vy - v_ref) <= tolerance * abs(v_ref)
-    lo, hi = longest_true_run(ok)
+    if math.isfinite(prof.funnel_top):
+        ok &= edges[:-1] >= prof.funnel_top + tol.margin * d - 1e-9
+    if math.isfinite(prof.surface):
+        ok &= edges[1:] <= prof.surface - tol.margin * d + 1e-9
+    if not ok.any():
+        raise ValueError(f"no row of the channel lies {tol.margin:g} d from both the funnel (top at "
+                         f"{prof.funnel_top:g}) and the free surface (at {prof.surface:g})")
+    lo, hi = uniform_run(ok, [getattr(prof, n) for n in uniform], [getattr(tol, n) for n in uniform],
+                         skip_zero=[n == "v_y" for n in uniform], scale=1e-12 * (x1 - x0))
     if hi - lo == 0:
-        raise ValueError("no bin with uniform time-averaged v_y found")
-    if hi - lo >= 4:
-        lo, hi = lo + 1, hi - 1
-    return validate_region((x0, x1, float(edges[lo]), float(edges[hi])))
+        raise ValueError(f"no row is uniform in {', '.join(uniform)} within the tolerances "
+                         f"({', '.join(f'{n} {getattr(tol, n):g}' for n in uniform)})")
+    return validate_region((x0, x1, float(edges[lo]), float(edges[hi]))), prof
+
+
+def uniform_run(ok: np.ndarray, values: list[np.ndarray], tolerances: list[float], *, skip_zero: list[bool],
+                scale: float = 0.0) -> tuple[int, int]:
+    """(lo, hi): the first longest run ok[lo:hi] of rows in which each ``values[k]`` lies within
+    ``tolerances[k]`` (relative) of its median over the run; ``skip_zero[k]``: a quantity
+    whose run median is below ``scale`` in magnitude passes.  (0, 0) if none."""
+    n = len(ok)
+    best = (0, 0)
+    for lo in range(n):
+        if not ok[lo]:
+            continue
+        for hi in range(lo + 1, n + 1):
+            if not ok[hi - 1]:
+                break
+            fine = True
+            for v, t, skip in zip(values, tolerances, skip_zero):
+                seg = v[lo:hi]
+                ref = float(np.median(seg))
+                if skip and not abs(ref) > scale:
+                    continue
+                if not np.max(np.abs(seg - ref)) <= t * abs(ref):
+                    fine = False
+                    break
+            if fine and hi - lo > best[1] - best[0]:
+                best = (lo, hi)
+    return best
+
+
+def channel_profile(positions: np.ndarray, velocities: np.ndarray, valid: np.ndarray, region: Region, *,
+                    diameter: float = 1.0, diameters: np.ndarray | None = None,
+                    tolerances: RegionTolerances | None = None) -> Profile:
+    """The :class:`Profile` over ``region``'s x band and the whole height of the record, in rows
+    of ``tolerances.bin_height`` d aligned on the region's bottom edge (for :func:`check_region`)."""
+    tol = RegionTolerances() if tolerances is None else tolerances
+    pos = positions[valid]
+    h = tol.bin_height * diameter
+    y_min, y_max = float(pos[:, 1].min()), float(pos[:, 1].max())
+    y0 = region[2]
+    k_lo = int(math.floor((y_min - y0) / h))
+    k_hi = int(math.ceil((y_max - y0) / h))
+    edges = y0 + h * np.arange(k_lo, max(k_hi, k_lo + 1) + 1)
+    return flow_profile(positions, velocities, valid, diameters, x0=region[0], x1=region[1], y_edges=edges,
+                        diameter=diameter)

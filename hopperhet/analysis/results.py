@@ -7,7 +7,16 @@ HDF5 layout (fixed schema, read by the figures):
     /flow/time [F]  /flow/v_f [F, 2]
     /tau/mean [n_t0, nr]  /tau/censored_fraction [nr]  /tau/n_samples [nr]
     /coarse/m2 [nr, nl]  /coarse/xi [nr]  /coarse/xi_err [nr]
-        attrs r_c, r_c_err, r_c_grid, xi_star, xi_star_err
+        attrs r_c, r_c_err, r_c_grid, xi_star, xi_star_err (the corrected peak of xi_excess over
+        the valid r), xi_excess_star(_err), r_valid_max, r_c_valid, r_c_bound, r_c_reason, and the
+        paper's raw argmax of xi: r_c_raw(_err), r_c_raw_grid, xi_star_raw(_err)
+    /null/m2_null [nr, nl], xi_null [nr] (exact permutation mean), xi_null_sd [nr],
+        xi_null_samples [K, nr], xi_excess [nr], xi_excess_err [nr]
+    /region_profile: x_band, y_edges, count, v_y, temperature, area_fraction, full_width
+        (rows over A's x band; attrs surface, funnel_top); attrs region_checks_json, warnings_json
+    /static_removed (only with subtract_static): the same estimate on tau minus the static map
+        (m2, xi, xi_null, xi_excess, ... and attrs r_c, xi_star, ...), explained_variance [nr],
+        map [ny, nx, nr], map_x_edges, map_y_edges
     /hist/edges [nbins + 1]  /hist/density [nr, nl, nbins]     P(tau_R(r, l) - tau_bar)
     /maps (attr frame) positions [N_A, 2], diameter [N_A], tau [N_A, nr],
           tau_cg [N_A, nr, n_map_l], l [n_map_l], disk [N_A] (index in the input),
@@ -33,9 +42,14 @@ from hopperhet.io.jsonable import to_jsonable
 
 from .msd import GROUPS
 
-SUMMARY_KEYS = ("r_c", "r_c_err", "xi_star", "xi_star_err", "xi_peak_interior", "tau_c_mean", "tau_c_mean_times_vf", "v_f_mean",
+SUMMARY_KEYS = ("r_c", "r_c_err", "xi_star", "xi_star_err", "r_c_valid", "r_c_bound", "r_c_reason", "xi_excess_star",
+                "xi_excess_star_err", "r_valid_max", "r_c_raw", "r_c_raw_err", "xi_star_raw", "xi_star_raw_err",
+                "xi_peak_interior", "tau_c_mean", "tau_c_mean_times_vf", "v_f_mean",
                 "t_cross", "exponent_short", "exponent_long", "censored_fraction_at_r_c", "n_t0",
-                "n_disks_in_A_mean", "input_sha256")
+                "n_disks_in_A_mean", "region_checks_passed", "input_sha256")
+#: the static-removed estimate's numbers in the summary (under "static_removed")
+STATIC_SUMMARY_KEYS = ("r_c", "r_c_err", "xi_star", "xi_star_err", "xi_excess_star", "xi_excess_star_err", "r_c_valid",
+                       "r_c_bound", "r_c_reason")
 
 
 @dataclass(frozen=True)
@@ -92,20 +106,51 @@ class AnalysisResult:
     hopperhet_version: str = ""
     map_disk: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     map_tau_c: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # the permutation null and the corrected peak (hopperhet.analysis.null, .significance)
+    m2_null: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    xi_null: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    xi_null_sd: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    xi_null_samples: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    xi_excess: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    xi_excess_err: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    xi_excess_star: float = math.nan
+    xi_excess_star_err: float = math.nan
+    r_c_valid: bool = False
+    r_c_bound: str = "none"
+    r_c_reason: str = ""
+    r_valid_max: float = math.nan
+    # the paper's rule: the argmax of xi(r) over the whole grid
+    r_c_raw: float = math.nan
+    r_c_raw_err: float = math.nan
+    r_c_raw_grid: float = math.nan
+    xi_star_raw: float = math.nan
+    xi_star_raw_err: float = math.nan
+    region_profile: dict[str, Any] = field(default_factory=dict)
+    region_checks: dict[str, Any] = field(default_factory=dict)
+    static_removed: dict[str, Any] | None = None
+    warnings: tuple[str, ...] = ()
 
     @property
     def xi_peak_interior(self) -> bool:
-        """True if the grid maximum of xi(r) lies strictly inside the r grid: xi has a peak
-        there.  False when xi(r) is largest at an end of the grid (r_c is then that end, and
-        is a bound, not a peak: widen the grid or read it as "no peak")."""
+        """True if the grid maximum of the paper's xi(r) lies strictly inside the r grid (the
+        raw peak, ``r_c_raw_grid``).  False when xi(r) is largest at an end of the grid."""
         r = np.asarray(self.r, dtype=np.float64)
-        return bool(r.size >= 3 and math.isfinite(self.r_c_grid) and r[0] < self.r_c_grid < r[-1])
+        return bool(r.size >= 3 and math.isfinite(self.r_c_raw_grid) and r[0] < self.r_c_raw_grid < r[-1])
+
+    @property
+    def region_checks_passed(self) -> bool | None:
+        """Whether region A passed its checks (None when not checked)."""
+        return self.region_checks.get("passed") if self.region_checks else None
 
     @property
     def summary(self) -> dict[str, Any]:
-        """The headline numbers (keys :data:`SUMMARY_KEYS`); NaN/inf kept as floats."""
+        """The headline numbers (keys :data:`SUMMARY_KEYS`, then ``static_removed`` when that
+        estimate was made); NaN/inf kept as floats."""
         out = {k: getattr(self, k) for k in SUMMARY_KEYS}
         out["n_t0"] = int(out["n_t0"])
+        out["r_c_valid"] = bool(out["r_c_valid"])
+        if self.static_removed is not None:
+            out["static_removed"] = {k: self.static_removed[k] for k in STATIC_SUMMARY_KEYS if k in self.static_removed}
         return out
 
 
@@ -143,8 +188,19 @@ def save_results(result: AnalysisResult, path: str | os.PathLike) -> None:
         c["m2"] = result.m2
         c["xi"] = result.xi
         c["xi_err"] = result.xi_err
-        for k in ("r_c", "r_c_err", "r_c_grid", "xi_star", "xi_star_err"):
+        for k in _PEAK_FLOATS:
             c.attrs[k] = float(getattr(result, k))
+        c.attrs["r_c_valid"] = bool(result.r_c_valid)
+        c.attrs["r_c_bound"] = result.r_c_bound
+        c.attrs["r_c_reason"] = result.r_c_reason
+        n = f.create_group("null")
+        for k in _NULL_ARRAYS:
+            n[k] = getattr(result, k)
+        _write_dict(f.create_group("region_profile"), result.region_profile)
+        f.attrs["region_checks_json"] = json.dumps(to_jsonable(result.region_checks), sort_keys=True)
+        f.attrs["warnings_json"] = json.dumps(list(result.warnings))
+        if result.static_removed is not None:
+            _write_dict(f.create_group("static_removed"), result.static_removed)
         f["hist/edges"] = result.hist_edges
         f["hist/density"] = result.hist_density
         m = f.create_group("maps")
@@ -170,6 +226,30 @@ def save_results(result: AnalysisResult, path: str | os.PathLike) -> None:
         g.attrs["exponent_long"] = float(result.exponent_long)
         g.attrs["window_short"] = np.asarray(result.window_short, dtype=np.float64)
         g.attrs["window_long"] = np.asarray(result.window_long, dtype=np.float64)
+
+
+_PEAK_FLOATS = ("r_c", "r_c_err", "r_c_grid", "xi_star", "xi_star_err", "xi_excess_star", "xi_excess_star_err",
+                "r_valid_max", "r_c_raw", "r_c_raw_err", "r_c_raw_grid", "xi_star_raw", "xi_star_raw_err")
+_NULL_ARRAYS = ("m2_null", "xi_null", "xi_null_sd", "xi_null_samples", "xi_excess", "xi_excess_err")
+
+
+def _write_dict(group, values: dict) -> None:
+    """Arrays as datasets, everything else as attributes (strings, numbers, booleans)."""
+    for k, v in values.items():
+        if isinstance(v, np.ndarray) and v.ndim > 0:
+            group[k] = v
+        elif isinstance(v, (list, tuple)):
+            group[k] = np.asarray(v, dtype=np.float64)
+        else:
+            group.attrs[k] = v
+
+
+def _read_dict(group) -> dict:
+    out = {k: np.asarray(group[k][()]) for k in group.keys()}
+    for k, v in group.attrs.items():
+        out[k] = _str(v) if isinstance(v, (bytes, str)) else (bool(v) if isinstance(v, np.bool_) else
+                                                                float(v) if isinstance(v, np.floating) else v)
+    return out
 
 
 def write_summary(result: AnalysisResult, path: str | os.PathLike) -> None:
@@ -221,4 +301,12 @@ def load_results(path: str | os.PathLike) -> AnalysisResult:
             input_path=_str(f.attrs["input_path"]), input_sha256=_str(f.attrs["input_sha256"]),
             hopperhet_version=_str(f.attrs["hopperhet_version"]),
             **({"map_disk": a("maps/disk"), "map_tau_c": a("maps/tau_c")} if "disk" in m else {}),
+            **({k: float(c[k]) for k in _PEAK_FLOATS[5:] if k in c}),
+            **({"r_c_valid": bool(c["r_c_valid"]), "r_c_bound": _str(c["r_c_bound"]),
+                "r_c_reason": _str(c["r_c_reason"])} if "r_c_valid" in c else {}),
+            **({k: a(f"null/{k}") for k in _NULL_ARRAYS} if "null" in f else {}),
+            **({"region_profile": _read_dict(f["region_profile"])} if "region_profile" in f else {}),
+            region_checks=json.loads(_str(f.attrs.get("region_checks_json", "{}"))),
+            warnings=tuple(json.loads(_str(f.attrs.get("warnings_json", "[]")))),
+            static_removed=_read_dict(f["static_removed"]) if "static_removed" in f else None,
         )

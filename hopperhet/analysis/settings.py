@@ -98,13 +98,32 @@ class AnalysisSettings:
     * ``l_grid`` (start, stop, step) or None: coarse-graining box sides l; None means
       1..L step 0.5, L = the smaller side of A, with L appended when the grid misses it.
       start >= 1 (m2 is normalised at l = 1; xi integrates from the first l).
-    * ``region`` (x0, x1, y0, y1) or None: A; None = the file's region, else
-      :func:`hopperhet.analysis.region.region_from_flow`.
-    * ``follow_region`` (x0, x1, y0, y1) or None: where a disk that starts in A is followed;
-      None = A itself (MODEL.md: a disk is censored when it leaves A).  A larger rectangle
-      (it must contain A) censors fewer disks: in a flowing region, disks near A's downstream
-      edge leave it soon, so with follow = A only their fast ones reach large r, which puts a
-      height gradient into tau_R (an *option*, not the paper's rule).
+    * ``region`` (x0, x1, y0, y1) or None: A; None = ``region_source``.
+    * ``region_source`` when ``region`` is None: "file" (the region stored in the record, as
+      the simulator writes it, else the flow heuristic) or "auto" (always the flow heuristic
+      :func:`hopperhet.analysis.region.region_from_profile`: uniform v_y, granular temperature
+      and area fraction within the ``region_tol_*`` tolerances and ``region_margin`` d from the
+      free surface and the funnel; if no row passes them all, the v_y-only region, flagged by
+      the region checks).
+    * ``region_tol_v_y``, ``region_tol_temperature``, ``region_tol_area_fraction`` (relative,
+      default 0.10, 0.25, 0.03) and ``region_margin`` (d, default 5): the region checks,
+      applied to every region, given or found (a given one that fails them is used, with a
+      warning).
+    * ``follow``: where a disk that starts in A is followed.  "paper" (MODEL.md: censored when
+      it leaves A) or "extended" (followed while inside A grown by ``follow_margin`` d up and
+      down the channel: disks that flow out of A's bottom are still followed, so fewer are
+      censored; the estimator measured in the README).  ``follow_region`` (x0, x1, y0, y1),
+      if given, overrides both (it must contain A).
+    * ``box``: the coarse-graining box, "clip" (centred on the disk, clipped to A; the paper's
+      wording) or "shift" (slid inside A, so m2(r, l) = 0 once the box covers A):
+      :mod:`hopperhet.analysis.coarse`.
+    * ``c_max``: r_c is looked for only where the censored fraction c(r) <= c_max (0.5).
+    * ``null_samples`` (K) and ``null_seed``: the permutation null's sampled shuffles, for its
+      spread (its mean is exact): :mod:`hopperhet.analysis.null`.  0 skips the sampling
+      (then the significance test uses the jackknife error alone).
+    * ``subtract_static``: also report the estimate with the static part of the mobility
+      removed: each tau_R^i(r; t0) minus the time-averaged tau_R(r) map, in cells of
+      ``static_cell`` d, at the disk's position at t0 (:mod:`hopperhet.analysis.static`).
     * ``stride``: time origins t0 every ``stride`` frames (frame 0, stride, ... < F - 1).
     * ``origin_end_margin``: no time origin later than t_end - margin (time units; default 0,
       the paper's rule).  Disks that have not reached r when the record ends are censored, so
@@ -130,7 +149,20 @@ class AnalysisSettings:
     r_grid: Grid = (0.05, 1.5, 0.05)
     l_grid: Grid | None = None
     region: tuple[float, float, float, float] | None = None
+    region_source: str = "file"
+    region_tol_v_y: float = 0.10
+    region_tol_temperature: float = 0.25
+    region_tol_area_fraction: float = 0.03
+    region_margin: float = 5.0
+    follow: str = "paper"
+    follow_margin: float = 10.0
     follow_region: tuple[float, float, float, float] | None = None
+    box: str = "clip"
+    c_max: float = 0.5
+    null_samples: int = 8
+    null_seed: int = 0
+    subtract_static: bool = False
+    static_cell: float = 2.0
     stride: int = 10
     origin_end_margin: float = 0.0
     velocity_source: str = "auto"
@@ -165,6 +197,19 @@ class AnalysisSettings:
                 set_("follow_region", validate_region(self.follow_region))
             except ValueError as exc:
                 raise SettingsError("follow_region", self.follow_region, f"x0 < x1, y0 < y1, finite ({exc})") from None
+        _choice("region_source", self.region_source, ("auto", "file"))
+        for name in ("region_tol_v_y", "region_tol_temperature", "region_tol_area_fraction", "region_margin",
+                     "follow_margin"):
+            set_(name, _number(name, getattr(self, name), 0.0, math.inf))
+        _choice("follow", self.follow, ("paper", "extended"))
+        _choice("box", self.box, ("clip", "shift"))
+        set_("c_max", _number("c_max", self.c_max, 0.0, 1.0))
+        _int("null_samples", self.null_samples, 0, 10**4)
+        _int("null_seed", self.null_seed, 0, 2**63 - 1)
+        if not isinstance(self.subtract_static, (bool, np.bool_)):
+            raise SettingsError("subtract_static", self.subtract_static, "true or false")
+        set_("subtract_static", bool(self.subtract_static))
+        set_("static_cell", _number("static_cell", self.static_cell, 0.0, math.inf, lo_open=True))
         _int("stride", self.stride, 1, 10**9)
         m = self.origin_end_margin
         if isinstance(m, bool) or not isinstance(m, (int, float, np.integer, np.floating)) or not 0.0 <= m < math.inf:
@@ -211,6 +256,13 @@ class AnalysisSettings:
             values = np.append(values, big_l)
         return values
 
+    def region_tolerances(self):
+        """The :class:`hopperhet.analysis.region.RegionTolerances` of these settings."""
+        from .region import RegionTolerances
+
+        return RegionTolerances(v_y=self.region_tol_v_y, temperature=self.region_tol_temperature,
+                                area_fraction=self.region_tol_area_fraction, margin=self.region_margin)
+
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
 
@@ -226,6 +278,20 @@ class AnalysisSettings:
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
         return cls(**data)
+
+
+def _choice(option: str, value: Any, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise SettingsError(option, value, " or ".join(allowed))
+    return value
+
+
+def _number(option: str, value: Any, lo: float, hi: float, *, lo_open: bool = False) -> float:
+    bad = isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating))
+    if bad or not math.isfinite(float(value)) or (value <= lo if lo_open else value < lo) or value > hi:
+        upper = "" if hi == math.inf else f" and <= {hi:g}"
+        raise SettingsError(option, value, f"a finite number {'>' if lo_open else '>='} {lo:g}{upper}")
+    return float(value)
 
 
 def _int(option: str, value: Any, lo: int, hi: int) -> int:

@@ -1,8 +1,8 @@
 """Error bars: block jackknife over time origins, and the combination of independent runs.
 
 Jackknife: the origins are cut into ``n_blocks`` contiguous blocks.  Leaving block b out
-gives m2_(-b) = (N - N_b) / (D - D_b) from the per-block sums, hence xi_(-b)(r), r_c(-b)
-and xi*_(-b).  For any of these theta,
+gives m2_(-b) = (N - N_b) / (D - D_b) from the per-block sums (and the null's m2 from its
+per-block expected numerators), hence xi_(-b)(r), xi_excess_(-b)(r), r_c(-b) and xi*_(-b).  For any of these theta,
 
     SE(theta) = sqrt((n - 1) / n * sum_b (theta_(-b) - mean_b theta_(-b))^2)
 
@@ -18,6 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from .coarse import CoarseSums, xi_of_r, xi_peak
+from .significance import estimate_peak
 
 
 def block_of_origin(n_t0: int, n_blocks: int) -> tuple[np.ndarray, int]:
@@ -31,29 +32,44 @@ def block_of_origin(n_t0: int, n_blocks: int) -> tuple[np.ndarray, int]:
 
 @dataclass(frozen=True)
 class JackknifeErrors:
-    """Jackknife standard errors: ``xi`` [nr], ``r_c``, ``xi_star`` (NaN with < 2 blocks)."""
+    """Jackknife standard errors (NaN with < 2 blocks): ``xi`` and ``xi_excess`` [nr]; the
+    corrected peak's ``r_c``, ``xi_star``, ``xi_excess_star``
+    (:func:`hopperhet.analysis.significance.estimate_peak` on the same valid r); the paper's
+    raw peak of xi over the whole grid, ``r_c_raw`` and ``xi_star_raw``."""
 
     xi: np.ndarray
+    xi_excess: np.ndarray
     r_c: float
     xi_star: float
+    xi_excess_star: float
+    r_c_raw: float
+    xi_star_raw: float
 
 
-def jackknife(sums: CoarseSums, r: np.ndarray, l_values: np.ndarray) -> JackknifeErrors:
-    """Leave-one-block-out errors of xi(r), r_c and xi* (see the module docstring)."""
+def jackknife(sums: CoarseSums, r: np.ndarray, l_values: np.ndarray, valid: np.ndarray) -> JackknifeErrors:
+    """Leave-one-block-out errors of xi(r), xi_excess(r) and both peaks (module docstring).
+
+    ``valid`` [nr] bool: the r where the corrected peak is looked for (fixed from all blocks).
+    """
     n = sums.numerator.shape[0]
     nr = sums.numerator.shape[1]
     if n < 2:
-        return JackknifeErrors(np.full(nr, np.nan), math.nan, math.nan)
-    xis, rcs, stars = [], [], []
+        nan = math.nan
+        return JackknifeErrors(np.full(nr, nan), np.full(nr, nan), nan, nan, nan, nan, nan)
+    rows = {k: [] for k in ("xi", "excess", "r_c", "star", "excess_star", "r_c_raw", "star_raw")}
     for b in range(n):
         keep = np.ones(n, bool)
         keep[b] = False
         xi_b = xi_of_r(sums.m2(keep), l_values)
-        peak = xi_peak(r, xi_b)
-        xis.append(xi_b)
-        rcs.append(peak.r_c)
-        stars.append(peak.xi_star)
-    return JackknifeErrors(_se(np.array(xis)), float(_se(np.array(rcs))), float(_se(np.array(stars))))
+        null_b = xi_of_r(sums.m2(keep, null=True), l_values)
+        raw = xi_peak(r, xi_b)
+        est = estimate_peak(r, xi_b, null_b, valid)
+        for key, value in (("xi", xi_b), ("excess", xi_b - null_b), ("r_c", est.r_c), ("star", est.xi_star),
+                           ("excess_star", est.xi_excess_star), ("r_c_raw", raw.r_c), ("star_raw", raw.xi_star)):
+            rows[key].append(value)
+    se = {k: _se(np.array(v)) for k, v in rows.items()}
+    return JackknifeErrors(se["xi"], se["excess"], float(se["r_c"]), float(se["star"]), float(se["excess_star"]),
+                           float(se["r_c_raw"]), float(se["star_raw"]))
 
 
 def _se(samples: np.ndarray) -> np.ndarray:
