@@ -16,7 +16,11 @@ from typing import Optional
 import typer
 
 _OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region", "stride": "--stride",
-                 "follow_region": "--follow-region", "origin_end_margin": "--origin-end-margin"}
+                 "follow_region": "--follow-region", "origin_end_margin": "--origin-end-margin",
+                 "region_source": "--region-source", "follow": "--follow", "follow_margin": "--follow-margin",
+                 "box": "--box", "c_max": "--c-max", "null_samples": "--null-samples", "null_seed": "--null-seed",
+                 "subtract_static": "--subtract-static", "static_cell": "--static-cell",
+                 "region_margin": "--region-margin"}
 
 
 def analyze(
@@ -28,10 +32,31 @@ def analyze(
                                          help="Coarse-graining sides l, START >= 1 (default 1:L:0.5, L the "
                                               "smaller side of the region)."),
     region: Optional[str] = typer.Option(None, "--region", metavar="X0,X1,Y0,Y1",
-                                         help="Analysis region A (default: the file's, else from the flow)."),
+                                         help="Analysis region A (default: see --region-source)."),
+    region_source: str = typer.Option("checked", "--region-source", metavar="checked|auto|file",
+                                      help="Without --region: the file's region if it passes the region checks, else "
+                                           "the flow heuristic's (checked); always the heuristic (auto); the file's (file)."),
+    region_margin: float = typer.Option(5.0, "--region-margin", metavar="D",
+                                        help="Least distance (d) of A from the free surface and the funnel."),
+    follow: str = typer.Option("paper", "--follow", metavar="paper|extended",
+                               help="Censor a disk when it leaves A (paper), or follow it on up and down the channel "
+                                    "where v_y stays A's (extended)."),
+    follow_margin: float = typer.Option(10.0, "--follow-margin", metavar="D",
+                                        help="With --follow extended: at most this far (d) beyond A."),
     follow_region: Optional[str] = typer.Option(None, "--follow-region", metavar="X0,X1,Y0,Y1",
                                                 help="Follow disks that start in A inside this larger rectangle "
-                                                     "(default: A itself, as the paper; fewer censored disks)."),
+                                                     "(overrides --follow)."),
+    box: str = typer.Option("clip", "--box", metavar="clip|shift",
+                            help="Coarse-graining box centred on the disk and clipped to A (clip), or slid inside A "
+                                 "(shift: m2 = 0 once a box covers A)."),
+    c_max: float = typer.Option(0.5, "--c-max", metavar="C",
+                                help="Look for r_c only where the censored fraction c(r) <= C (0..1)."),
+    null_samples: int = typer.Option(8, "--null-samples", metavar="K",
+                                     help="Sampled shuffles for the permutation null's spread (its mean is exact; 0: none)."),
+    null_seed: int = typer.Option(0, "--null-seed", help="Seed of the null's shuffles."),
+    subtract_static: bool = typer.Option(False, "--subtract-static/--keep-static",
+                                         help="Also report the estimate with the time-averaged tau_R map removed."),
+    static_cell: float = typer.Option(2.0, "--static-cell", metavar="D", help="Cell side (d) of that map."),
     stride: int = typer.Option(10, "--stride", help="Time origins every STRIDE frames (>= 1)."),
     origin_end_margin: float = typer.Option(0.0, "--origin-end-margin", metavar="T",
                                             help="No time origin in the last T time units (default 0, the paper's "
@@ -53,7 +78,10 @@ def analyze(
                 raise typer.BadParameter(f"{p} exists; pass --overwrite to replace it", param_hint="'-o' / '--output'")
     if threads is not None and threads < 1:
         raise typer.BadParameter(f"{threads} is not allowed: expected an integer >= 1", param_hint="'--threads'")
-    settings = _settings(r_grid, l_grid, region, stride, follow_region, origin_end_margin)
+    settings = _settings(r_grid, l_grid, region, stride, follow_region, origin_end_margin,
+                         extra=dict(region_source=region_source, region_margin=region_margin, follow=follow,
+                                    follow_margin=follow_margin, box=box, c_max=c_max, null_samples=null_samples,
+                                    null_seed=null_seed, subtract_static=subtract_static, static_cell=static_cell))
 
     from hopperhet.analysis import AnalysisError, TrajectoryError, load_trajectory, run_analysis
     from hopperhet.analysis.results import save_results, summary_json, write_summary
@@ -83,16 +111,16 @@ def analyze(
         os.replace(tmp_h5, output)
         os.replace(tmp_json, summary_file)
     typer.echo(summary_json(result))
-    if not result.xi_peak_interior:
-        err(f"Warning: xi(r) is largest at the end of the r grid (r = {result.r_c_grid:g}): it has no peak "
-            "there, so r_c and xi* are bounds, not a peak; widen --r-grid to look further", err=True)
+    for line in result.warnings:
+        err(f"Warning: {line}", err=True)
 
 
-def _settings(r_grid, l_grid, region, stride, follow_region=None, origin_end_margin=0.0):
+def _settings(r_grid, l_grid, region, stride, follow_region=None, origin_end_margin=0.0, extra=None):
     from hopperhet.analysis import AnalysisSettings, SettingsError, parse_grid, parse_region
 
+    extra = {} if extra is None else extra
     try:
-        kwargs = {"stride": stride, "origin_end_margin": origin_end_margin}
+        kwargs = {"stride": stride, "origin_end_margin": origin_end_margin, **extra}
         if r_grid is not None:
             kwargs["r_grid"] = parse_grid(r_grid, "r_grid")
         if l_grid is not None:
@@ -105,7 +133,7 @@ def _settings(r_grid, l_grid, region, stride, follow_region=None, origin_end_mar
     except SettingsError as exc:
         option = _OPTION_NAMES.get(exc.option, exc.option)
         given = {"r_grid": r_grid, "l_grid": l_grid, "region": region, "stride": stride,
-                 "follow_region": follow_region, "origin_end_margin": origin_end_margin}.get(exc.option, exc.value)
+                 "follow_region": follow_region, "origin_end_margin": origin_end_margin, **extra}.get(exc.option, exc.value)
         raise typer.BadParameter(f"{given!r} is not allowed: expected {exc.allowed}",
                                  param_hint=f"'{option}'") from None
 

@@ -18,7 +18,7 @@ import numpy as np
 from . import coarse, flow, msd as msd_mod, null, relaxation, static
 from .fits import fit_power_law
 from .origins import Origins, build_origins, origin_frames
-from .region import (RegionTolerances, channel_profile, check_region, in_region, region_from_profile,
+from .region import (Profile, RegionTolerances, channel_profile, check_region, column_deviation, in_region, region_from_profile,
                      region_side_lengths)
 from .results import AnalysisResult
 from .settings import AnalysisSettings
@@ -59,15 +59,28 @@ class AnalysisError(ValueError):
 
 
 def choose_region(traj: Trajectory, settings: AnalysisSettings, velocities, valid) -> tuple[tuple, str]:
-    """(region, where it came from): the settings' region, else the record's (region_source
-    "file", when it has one), else the flow heuristic with every check (the v_y-only heuristic
-    when no row passes them all, which the region checks then flag)."""
+    """(region, where it came from), by ``settings.region_source`` (:class:`AnalysisSettings`):
+    the settings' region; else the record's ("file"); else the flow heuristic with every
+    check, or the v_y-only heuristic when no row passes them all ("auto"); "checked" takes
+    the first of the record's and the heuristic's that passes the region checks, else the
+    record's."""
     if settings.region is not None:
         return settings.region, "settings"
     if settings.region_source == "file" and traj.region is not None:
         return traj.region, "file"
     d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
     tol = settings.region_tolerances()
+    if settings.region_source == "checked" and traj.region is not None:
+        if _region_checks(traj, traj.region, velocities, valid, tol)["passed"]:
+            return traj.region, "file (passes the region checks)"
+        try:
+            region = region_from_profile(traj.positions, velocities, valid, diameter=d, diameters=traj.diameters,
+                                         tolerances=tol)[0]
+        except ValueError:
+            return traj.region, "file (fails the region checks; the flow heuristic found no region that passes them)"
+        if _region_checks(traj, region, velocities, valid, tol)["passed"]:
+            return region, "flow heuristic (the file's region fails the region checks)"
+        return traj.region, "file (fails the region checks; so does the flow heuristic's)"
     try:
         return region_from_profile(traj.positions, velocities, valid, diameter=d, diameters=traj.diameters,
                                    tolerances=tol)[0], "flow heuristic"
@@ -80,6 +93,38 @@ def choose_region(traj: Trajectory, settings: AnalysisSettings, velocities, vali
             raise AnalysisError(f"no analysis region given and none found from the flow ({exc}); pass one",
                                 option="region") from None
         return region, f"flow heuristic, v_y only ({first})"
+
+
+def _region_checks(traj: Trajectory, region, velocities, valid, tol: RegionTolerances) -> dict:
+    d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
+    profile = channel_profile(traj.positions, velocities, valid, region, diameter=d, diameters=traj.diameters,
+                              tolerances=tol)
+    checks = check_region(profile, region, tol, v_y_columns=column_deviation(traj.positions, velocities, valid,
+                                                                             region, tol.bin_height * d))
+    checks["profile"] = profile
+    return checks
+
+
+def extended_follow_region(profile: Profile, region, tolerance: float, margin: float) -> tuple:
+    """A grown up and down the channel over the rows of ``profile`` (A's x band) while their
+    time-averaged v_y stays within ``tolerance`` (relative) of the median over A's rows, at most
+    ``margin`` beyond each edge: flow subtraction with A's v_f(t) stays valid there, so a disk
+    leaving A through its bottom or top is still followed where the flow is A's."""
+    x0, x1, y0, y1 = region
+    edges = profile.y_edges
+    mid = 0.5 * (edges[:-1] + edges[1:])
+    rows = (mid >= y0) & (mid <= y1) & (profile.count > 0)
+    if not rows.any():
+        return tuple(region)
+    ref = float(np.median(profile.v_y[rows]))
+    ok = (profile.count > 0) & (np.abs(profile.v_y - ref) <= tolerance * abs(ref))
+    inside = np.flatnonzero(rows)
+    lo, hi = int(inside[0]), int(inside[-1])
+    while lo > 0 and ok[lo - 1] and edges[lo - 1] >= y0 - margin - 1e-9:
+        lo -= 1
+    while hi < len(ok) - 1 and ok[hi + 1] and edges[hi + 2] <= y1 + margin + 1e-9:
+        hi += 1
+    return (x0, x1, min(y0, float(edges[lo])), max(y1, float(edges[hi + 1])))
 
 
 @dataclass(frozen=True)
@@ -112,16 +157,15 @@ def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
     region, region_source = choose_region(traj, settings, vel, vel_ok)
     d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
     tol = settings.region_tolerances()
-    profile = channel_profile(traj.positions, vel, vel_ok, region, diameter=d, diameters=traj.diameters, tolerances=tol)
-    checks = check_region(profile, region, tol)
+    checks = _region_checks(traj, region, vel, vel_ok, tol)
+    profile = checks.pop("profile")
     in_a = in_region(traj.positions, region) & present
     v_f, _ = flow.flow_velocity(vel, vel_ok, in_a)
     del vel, vel_ok
     steps = flow.flow_subtracted_steps(traj.positions, traj.times, v_f)
     follow = settings.follow_region
     if follow is None and settings.follow == "extended":
-        m = settings.follow_margin * d
-        follow = (region[0], region[1], region[2] - m, region[3] + m)
+        follow = extended_follow_region(profile, region, settings.region_tol_v_y, settings.follow_margin * d)
     if follow is not None and not (follow[0] <= region[0] and follow[1] >= region[1] and follow[2] <= region[2]
                                    and follow[3] >= region[3]):
         raise AnalysisError(f"follow_region {tuple(follow)} does not contain the analysis region {tuple(region)}",
@@ -258,7 +302,10 @@ def _warnings(main: dict, prep: Prepared, settings: AnalysisSettings) -> list[st
         tol = prep.checks["tolerances"]
         parts = []
         for name in prep.checks["failed"]:
-            if name.endswith("margin"):
+            if name == "v_y_columns":
+                parts.append(f"v_y varies across the flow by {prep.checks['v_y_columns_deviation']:.0%} "
+                             f"(tolerance {tol['v_y']:.0%})")
+            elif name.endswith("margin"):
                 parts.append(f"{name.replace('_', ' ')} {prep.checks[name]:.3g} d < {tol['margin']:g} d")
             else:
                 parts.append(f"{name.replace('_', ' ')} varies by {prep.checks[name + '_deviation']:.0%} "

@@ -159,15 +159,33 @@ def flow_profile(positions: np.ndarray, velocities: np.ndarray, valid: np.ndarra
                    phi, full, surface, funnel)
 
 
+def column_deviation(positions: np.ndarray, velocities: np.ndarray, valid: np.ndarray, region: Region,
+                     column: float) -> float:
+    """The largest relative deviation of the time-averaged v_y of ``region``'s columns (width
+    ``column``, from x0; the last one may be narrower) from their median: residual shear."""
+    x0, x1, y0, y1 = region
+    pos, vel = positions[valid], velocities[valid]
+    inside = (pos[:, 0] >= x0) & (pos[:, 0] <= x1) & (pos[:, 1] >= y0) & (pos[:, 1] <= y1)
+    n_col = max(1, int(math.ceil((x1 - x0) / column - 1e-9)))
+    k = np.clip(((pos[inside, 0] - x0) // column).astype(np.int64), 0, n_col - 1)
+    counts = np.bincount(k, minlength=n_col)
+    if not (counts > 0).any():
+        return math.nan
+    vy = np.bincount(k, weights=vel[inside, 1], minlength=n_col)[counts > 0] / counts[counts > 0]
+    return _deviation(vy)
+
+
 def _deviation(values: np.ndarray) -> float:
     ref = float(np.median(values))
     return float(np.max(np.abs(values - ref)) / abs(ref)) if ref != 0 else math.inf
 
 
-def check_region(profile: Profile, region: Region, tol: RegionTolerances) -> dict:
+def check_region(profile: Profile, region: Region, tol: RegionTolerances, *, v_y_columns: float | None = None) -> dict:
     """The checks of ``region`` (its rows in ``profile``): each quantity's largest relative
     deviation from its median over the rows, the margins (d) to the free surface and the
-    funnel, and which checks passed (``failed`` lists the names of those that did not)."""
+    funnel, and which checks passed (``failed`` lists the names of those that did not).
+    ``v_y_columns``: the :func:`column_deviation` of the region, checked against the v_y
+    tolerance (residual shear across the flow)."""
     x0, x1, y0, y1 = region
     mid = 0.5 * (profile.y_edges[:-1] + profile.y_edges[1:])
     rows = (mid >= y0) & (mid <= y1) & (profile.count > 0)
@@ -180,6 +198,10 @@ def check_region(profile: Profile, region: Region, tol: RegionTolerances) -> dic
         out[f"{name}_deviation"] = dev
         if not dev <= getattr(tol, name):
             failed.append(name)
+    if v_y_columns is not None:
+        out["v_y_columns_deviation"] = v_y_columns
+        if not v_y_columns <= tol.v_y:
+            failed.append("v_y_columns")
     out["surface_margin"] = profile.surface - y1
     out["funnel_margin"] = y0 - profile.funnel_top
     for name in ("surface_margin", "funnel_margin"):
@@ -212,6 +234,9 @@ def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np
        ``uniform`` (v_y, granular temperature, area fraction) stays within its tolerance of its
        median over the run (:func:`uniform_run`; v_y is not tested where there is no net
        flow, |median| below 1e-12 (x1 - x0)): the same test :func:`check_region` applies.
+    4. Across the flow: while the time-averaged v_y of A's columns (``bin_height`` d wide)
+       varies by more than the v_y tolerance (:func:`column_deviation`), A sheds a column at
+       each side, keeping at least 4 d of width.
 
     Raises ValueError when no row qualifies; the message says which condition removed them.
     """
@@ -247,7 +272,11 @@ def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np
     if hi - lo == 0:
         raise ValueError(f"no row is uniform in {', '.join(uniform)} within the tolerances "
                          f"({', '.join(f'{n} {getattr(tol, n):g}' for n in uniform)})")
-    return validate_region((x0, x1, float(edges[lo]), float(edges[hi]))), prof
+    y0, y1 = float(edges[lo]), float(edges[hi])
+    if "v_y" in uniform:  # shed edge columns, symmetrically, while v_y varies across the band
+        while column_deviation(positions, velocities, valid, (x0, x1, y0, y1), h) > tol.v_y and x1 - x0 - 2 * h >= 4 * d:
+            x0, x1 = x0 + h, x1 - h
+    return validate_region((x0, x1, y0, y1)), prof
 
 
 def uniform_run(ok: np.ndarray, values: list[np.ndarray], tolerances: list[float], *, skip_zero: list[bool],

@@ -99,20 +99,25 @@ class AnalysisSettings:
       1..L step 0.5, L = the smaller side of A, with L appended when the grid misses it.
       start >= 1 (m2 is normalised at l = 1; xi integrates from the first l).
     * ``region`` (x0, x1, y0, y1) or None: A; None = ``region_source``.
-    * ``region_source`` when ``region`` is None: "file" (the region stored in the record, as
-      the simulator writes it, else the flow heuristic) or "auto" (always the flow heuristic
-      :func:`hopperhet.analysis.region.region_from_profile`: uniform v_y, granular temperature
-      and area fraction within the ``region_tol_*`` tolerances and ``region_margin`` d from the
-      free surface and the funnel; if no row passes them all, the v_y-only region, flagged by
-      the region checks).
+    * ``region_source`` when ``region`` is None: "checked" (the default: the record's region if
+      it passes the region checks, else the flow heuristic's if that passes them, else the
+      record's, warned about; the heuristic when the record has none), "auto" (the flow heuristic
+      :func:`hopperhet.analysis.region.region_from_profile`: uniform v_y along and across the
+      flow, granular temperature and area fraction within the ``region_tol_*`` tolerances and
+      ``region_margin`` d from the free surface and the funnel; if no row passes them all, the
+      v_y-only region, flagged by the region checks) or "file" (the region stored in the
+      record, as the simulator or a synthetic generator writes it; the heuristic when there
+      is none).  The simulator's stored region checks v_y only, so it is not the default.
     * ``region_tol_v_y``, ``region_tol_temperature``, ``region_tol_area_fraction`` (relative,
       default 0.10, 0.25, 0.03) and ``region_margin`` (d, default 5): the region checks,
       applied to every region, given or found (a given one that fails them is used, with a
       warning).
     * ``follow``: where a disk that starts in A is followed.  "paper" (MODEL.md: censored when
-      it leaves A) or "extended" (followed while inside A grown by ``follow_margin`` d up and
-      down the channel: disks that flow out of A's bottom are still followed, so fewer are
-      censored; the estimator measured in the README).  ``follow_region`` (x0, x1, y0, y1),
+      it leaves A) or "extended" (followed while inside A grown up and down the channel over
+      the rows whose time-averaged v_y stays within ``region_tol_v_y`` of A's, at most
+      ``follow_margin`` d beyond each edge: where A's v_f(t) still subtracts the flow, disks
+      that flow out of A's bottom are still followed, so fewer are censored; the estimator
+      measured in the README).  ``follow_region`` (x0, x1, y0, y1),
       if given, overrides both (it must contain A).
     * ``box``: the coarse-graining box, "clip" (centred on the disk, clipped to A; the paper's
       wording) or "shift" (slid inside A, so m2(r, l) = 0 once the box covers A):
@@ -149,7 +154,7 @@ class AnalysisSettings:
     r_grid: Grid = (0.05, 1.5, 0.05)
     l_grid: Grid | None = None
     region: tuple[float, float, float, float] | None = None
-    region_source: str = "file"
+    region_source: str = "checked"
     region_tol_v_y: float = 0.10
     region_tol_temperature: float = 0.25
     region_tol_area_fraction: float = 0.03
@@ -197,7 +202,7 @@ class AnalysisSettings:
                 set_("follow_region", validate_region(self.follow_region))
             except ValueError as exc:
                 raise SettingsError("follow_region", self.follow_region, f"x0 < x1, y0 < y1, finite ({exc})") from None
-        _choice("region_source", self.region_source, ("auto", "file"))
+        _choice("region_source", self.region_source, ("checked", "auto", "file"))
         for name in ("region_tol_v_y", "region_tol_temperature", "region_tol_area_fraction", "region_margin",
                      "follow_margin"):
             set_(name, _number(name, getattr(self, name), 0.0, math.inf))
