@@ -19,6 +19,7 @@ _OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region
                  "follow_region": "--follow-region", "origin_end_margin": "--origin-end-margin",
                  "region_source": "--region-source", "follow": "--follow", "follow_margin": "--follow-margin",
                  "box": "--box", "c_max": "--c-max", "null_samples": "--null-samples", "null_seed": "--null-seed",
+                 "null_origin_stride": "--null-origin-stride",
                  "subtract_static": "--subtract-static", "static_cell": "--static-cell",
                  "region_margin": "--region-margin"}
 
@@ -51,9 +52,11 @@ def analyze(
                                  "(shift: m2 = 0 once a box covers A)."),
     c_max: float = typer.Option(0.5, "--c-max", metavar="C",
                                 help="Look for r_c only where the censored fraction c(r) <= C (0..1)."),
-    null_samples: int = typer.Option(8, "--null-samples", metavar="K",
+    null_samples: int = typer.Option(2, "--null-samples", metavar="K",
                                      help="Sampled shuffles for the permutation null's spread (its mean is exact; 0: none)."),
     null_seed: int = typer.Option(0, "--null-seed", help="Seed of the null's shuffles."),
+    null_origin_stride: int = typer.Option(8, "--null-origin-stride", metavar="M",
+                                           help="Evaluate the shuffles on every M-th time origin (>= 1)."),
     subtract_static: bool = typer.Option(False, "--subtract-static/--keep-static",
                                          help="Also report the estimate with the time-averaged tau_R map removed."),
     static_cell: float = typer.Option(2.0, "--static-cell", metavar="D", help="Cell side (d) of that map."),
@@ -81,7 +84,8 @@ def analyze(
     settings = _settings(r_grid, l_grid, region, stride, follow_region, origin_end_margin,
                          extra=dict(region_source=region_source, region_margin=region_margin, follow=follow,
                                     follow_margin=follow_margin, box=box, c_max=c_max, null_samples=null_samples,
-                                    null_seed=null_seed, subtract_static=subtract_static, static_cell=static_cell))
+                                    null_seed=null_seed, null_origin_stride=null_origin_stride,
+                                    subtract_static=subtract_static, static_cell=static_cell))
 
     from hopperhet.analysis import AnalysisError, TrajectoryError, load_trajectory, run_analysis
     from hopperhet.analysis.results import save_results, summary_json, write_summary

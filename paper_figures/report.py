@@ -411,6 +411,20 @@ class Group:
         single = float(getattr(self.runs[0].result, err_attr)) if err_attr and len(self.runs) == 1 else math.nan
         return over_seeds(self.values(attr), single, "block jackknife, 1 seed")
 
+    @property
+    def measured(self) -> bool:
+        """Every seed's r_c is valid: a peak of xi - xi_null inside the r where c(r) <= c_max,
+        above twice its error (hopperhet.analysis.significance)."""
+        return all(bool(r.result.r_c_valid) for r in self.runs)
+
+    def unmeasured(self) -> str:
+        """Why r_c and xi* are bounds here, seed by seed."""
+        return "; ".join(f"seed {r.seed}: {r.result.r_c_reason}" for r in self.runs if not r.result.r_c_valid)
+
+    def peak_quantity(self, attr: str, err_attr: str) -> Value:
+        """The corrected peak's ``attr`` over seeds; no value unless every seed's r_c is valid."""
+        return self.quantity(attr, err_attr) if self.measured else Value(math.nan, math.nan, "")
+
 
 def make_groups(runs: Sequence[Run]) -> list[Group]:
     from hopperhet.figures import group_by_vf
@@ -457,32 +471,47 @@ def comparison_rows(groups: Sequence[Group]) -> list[Row]:
     both = "[value - 2σ, value + 2σ] overlaps the paper's interval"
     known = [g for g in groups if math.isfinite(g.v_f.value)]
 
-    # r_c at each paper v_f
+    # r_c at each paper v_f: the corrected peak (valid seeds only), then the paper's raw rule
     for paper_vf, key, lo, hi in ((0.45, "rc_045", 0.40, 0.50), (1.13, "rc_113", 0.35, 0.45)):
         g = group_at(groups, paper_vf)
-        value = g.quantity("r_c", "r_c_err") if g else Value(math.nan, math.nan, "")
-        rows.append(Row("r_c", _where(g) if g else f"{paper_vf:g}", key,
-                        f"{(lo + hi) / 2:g} ± 0.05, i.e. [{lo:.2f}, {hi:.2f}]",
-                        value.text() if g else _no_match(paper_vf), both,
-                        interval_verdict(value, lo, hi) if g else NOT_COMPARABLE))
+        paper = f"{(lo + hi) / 2:g} ± 0.05, i.e. [{lo:.2f}, {hi:.2f}]"
+        if g is None:
+            rows.append(Row("r_c", f"{paper_vf:g}", key, paper, _no_match(paper_vf), both, NOT_COMPARABLE))
+            continue
+        if g.measured:
+            value = g.peak_quantity("r_c", "r_c_err")
+            rows.append(Row("r_c", _where(g), key, paper, value.text(), both, interval_verdict(value, lo, hi)))
+        else:
+            rows.append(Row("r_c", _where(g), key, paper, f"not measured ({g.unmeasured()})",
+                            "r_c counts only where r_c_valid", NOT_COMPARABLE))
+        raw = g.quantity("r_c_raw", "r_c_raw_err")
+        rows.append(Row("r_c, paper's rule (argmax ξ)", _where(g), key, paper, raw.text(), both,
+                        interval_verdict(raw, lo, hi)))
     g = group_at(groups, 2.05)
     rows.append(Row("r_c", _where(g) if g else "2.05", "rc_205",
                     "no number (Fig. 4 inset only)",
-                    g.quantity("r_c", "r_c_err").text() if g else _no_match(2.05),
-                    "the paper gives no number", NOT_COMPARABLE))
+                    (g.peak_quantity("r_c", "r_c_err").text() if g.measured else f"not measured ({g.unmeasured()})")
+                    if g else _no_match(2.05), "the paper gives no number", NOT_COMPARABLE))
 
-    # "xi(r) has one clear peak": an interior maximum on the r grid, per v_f
+    # "xi(r) has one clear peak": the paper's raw xi, then the excess over the null
     for g in groups:
         inside = [bool(r.result.xi_peak_interior) for r in g.runs]
-        where = ", ".join(f"{r.result.r_c_grid:g}" for r in g.runs)
+        where = ", ".join(f"{r.result.r_c_raw_grid:g}" for r in g.runs)
         rows.append(Row("ξ(r) has a peak", _where(g), "xi_peak", "one clear peak",
-                        f"{sum(inside)} of {len(inside)} seeds with the maximum inside the r grid "
+                        f"{sum(inside)} of {len(inside)} seeds with the maximum of ξ inside the r grid "
                         f"(grid argmax r = {where})",
                         "every seed's maximum of ξ(r) lies strictly inside the r grid",
                         AGREE if all(inside) else DISAGREE))
+        valid = [bool(r.result.r_c_valid) for r in g.runs]
+        rows.append(Row("ξ - ξ_null has a peak", _where(g), "xi_peak", "one clear peak",
+                        f"{sum(valid)} of {len(valid)} seeds with r_c_valid"
+                        + ("" if all(valid) else f" ({g.unmeasured()})"),
+                        "every seed's peak of ξ - ξ_null is inside the r with c(r) <= c_max and above twice "
+                        "its error", AGREE if all(valid) else DISAGREE))
 
-    # r_c trend
-    rc = [(g.v_f.value, g.quantity("r_c", "r_c_err")) for g in known]
+    # r_c trend, over the v_f whose r_c is measured
+    measured = [g for g in known if g.measured]
+    rc = [(g.v_f.value, g.peak_quantity("r_c", "r_c_err")) for g in measured]
     if len(rc) >= 2:
         steps = []
         for (v0, a), (v1, b) in zip(rc, rc[1:]):
@@ -497,23 +526,28 @@ def comparison_rows(groups: Sequence[Group]) -> list[Row]:
                         "every step of r_c between neighbouring v_f is negative (central values)", verdict))
     else:
         rows.append(Row("r_c against v_f", "all", "rc_trend", "decreases monotonically as v_f increases",
-                        f"{len(rc)} v_f only", "needs two or more v_f", NOT_COMPARABLE))
+                        f"{len(rc)} v_f with a measured r_c", "needs two or more v_f with r_c_valid", NOT_COMPARABLE))
 
-    # xi* at each v_f, then its dependence on v_f against that of r_c
+    # xi* at each v_f (the corrected peak's), then its dependence on v_f against that of r_c
     for g in groups:
-        value = g.quantity("xi_star", "xi_star_err")
         inside = _in_paper_range(g)
+        if not g.measured:
+            rows.append(Row("ξ*", _where(g), "xi_star", "~5-6 d at every v_f: [5, 6]",
+                            f"not measured; the paper's rule gives {g.quantity('xi_star_raw', 'xi_star_raw_err').text()}",
+                            "ξ* counts only where r_c_valid", NOT_COMPARABLE))
+            continue
+        value = g.peak_quantity("xi_star", "xi_star_err")
         rows.append(Row("ξ*", _where(g), "xi_star", "~5-6 d at every v_f: [5, 6]", value.text(),
                         both if inside else _outside(g), interval_verdict(value, 5.0, 6.0) if inside
                         else NOT_COMPARABLE))
-    xs = [g.quantity("xi_star", "xi_star_err") for g in known]
-    s_xi, s_xi_err = log_slope([g.v_f.value for g in known], xs)
-    s_rc, s_rc_err = log_slope([g.v_f.value for g in known], [v for _, v in rc])
+    xs = [g.peak_quantity("xi_star", "xi_star_err") for g in measured]
+    s_xi, s_xi_err = log_slope([g.v_f.value for g in measured], xs)
+    s_rc, s_rc_err = log_slope([g.v_f.value for g in measured], [v for _, v in rc])
     if math.isfinite(s_xi) and math.isfinite(s_rc):
         verdict = AGREE if abs(s_xi) < abs(s_rc) else DISAGREE
         hv = (f"d ln ξ*/d ln v_f = {_pm(s_xi, s_xi_err)}; d ln r_c/d ln v_f = {_pm(s_rc, s_rc_err)}")
     else:
-        verdict, hv = NOT_COMPARABLE, "needs two or more v_f with ξ* and r_c"
+        verdict, hv = NOT_COMPARABLE, "needs two or more v_f with a measured ξ* and r_c"
     rows.append(Row("ξ* against v_f", "all", "xi_star", "nearly independent of v_f; varies more slowly than r_c",
                     hv, "|d ln ξ*/d ln v_f| < |d ln r_c/d ln v_f| (least-squares slopes over the v_f)", verdict))
 

@@ -140,7 +140,7 @@ def test_null_mean_is_the_permutation_expectation(box):
     mean of many sampled shuffles."""
     traj = _small_record(4)
     settings = AnalysisSettings(region=traj.region, r_grid=(0.1, 0.5, 0.1), l_grid=(1.0, 5.0, 0.5), stride=4,
-                                null_samples=60, box=box, n_blocks=3)
+                                null_samples=60, null_origin_stride=1, box=box, n_blocks=3)
     res = run_analysis(traj, settings)
     # brute force from the per-item taus of a second, tiny pipeline pass
     from hopperhet.analysis.pipeline import prepare

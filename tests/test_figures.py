@@ -124,7 +124,10 @@ def test_a_single_run_still_makes_every_figure_and_says_what_is_missing(results,
     for name in FIGURES:
         for stem in OUTPUT_STEMS[name]:
             assert_figure_files(tmp_path, stem)
-    assert "inset shows a single point" in (tmp_path / "fig4.caption.txt").read_text()
+    fig4 = (tmp_path / "fig4.caption.txt").read_text()
+    valid = int(results[2].r_c_valid)
+    assert f"only {valid} v_f with a valid r_c" in fig4
+    assert valid or "r_c not measured" in fig4  # and why, run by run
     assert "one v_f only" in (tmp_path / "fig5.caption.txt").read_text()
     assert "cannot be read" in (tmp_path / "scaling.caption.txt").read_text()
     assert capsys.readouterr().out == ""  # the library never prints
@@ -177,7 +180,7 @@ def test_cli_refuses_existing_figures_unless_overwrite_and_keeps_other_files(res
     assert r.exit_code == 0, r.output
     assert_figure_files(out, "fig4")
     assert (out / "notes.txt").read_text() == "mine"
-    assert "only 1 v_f" in (out / "fig4.caption.txt").read_text()
+    assert "v_f with a valid r_c" in (out / "fig4.caption.txt").read_text()
 
 
 def test_cli_bad_inputs(result_files, run_file, tmp_path):

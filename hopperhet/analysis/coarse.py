@@ -39,7 +39,8 @@ Each centre visits every disk in A at the same t0 that a box can reach (a window
 y-sorted list: |dy| <= l_max / 2, or l_max when boxes shift), bins it on the l grid (the
 smallest l whose box holds it: boxes are nested in l under both rules) and adds the disk's
 crossed tau values to that bin; cumulative sums over bins then give every l at once, with
-no search per l.  The work is O(n_A^2 nr) per origin.  Each centre writes only its own
+no search per l.  A centre needs r only where it is itself uncensored (q < ncross), so it
+stops there (the maps, which show every r, do not).  The work is O(n_A^2 nr) per origin.  Each centre writes only its own
 values; a second kernel, parallel over l, sums the squared deviations (and their null
 expectation) and fills the histograms over the centres in a fixed order, so results do not
 depend on the thread count.
@@ -106,17 +107,22 @@ def _kernels(shift: bool):
                            offsets: nd(dtype=ti.i32, ndim=1), by_y: nd(dtype=ti.i32, ndim=1),
                            y_sorted: nd(dtype=ti.f64, ndim=1), l_half: nd(dtype=ti.f64, ndim=1),
                            inv_step: ti.f64, bounds: nd(dtype=ti.f64, ndim=1), own_index: ti.i32,
-                           first: ti.i32, count: ti.i32, out: nd(dtype=ti.f64, ndim=3),
+                           first: ti.i32, count: ti.i32, all_r: ti.i32, out: nd(dtype=ti.f64, ndim=3),
                            cnt: nd(dtype=ti.i32, ndim=3), run: nd(dtype=ti.f64, ndim=3)):
         nr = tau.shape[1]
         nl = l_half.shape[0]
         x0, x1, y0, y1 = bounds[0], bounds[1], bounds[2], bounds[3]
         for c in range(count):
             k = first + c
+            nck = ncross[k]
+            # m2 needs a centre's values only where it is uncensored (q < nck); the maps need all r
+            nq = nr
+            if all_r == 0:
+                nq = nck
             for b in range(nl):
-                for q in range(nr):
+                for q in range(nq):
                     out[c, b, q] = 0.0
-                for q in range(nr + 1):
+                for q in range(nq + 1):
                     cnt[c, b, q] = 0
             t = origin[k]
             xk = pos[k, 0]
@@ -147,7 +153,7 @@ def _kernels(shift: bool):
                 else:
                     b = centred_bin(ti.max(ti.abs(pos[j, 0] - xk), ti.abs(pos[j, 1] - yk)), l_half, l0, inv_step)
                 if b < nl:
-                    nc = ncross[j]
+                    nc = ti.min(ncross[j], nq)  # a neighbour crossed beyond nq counts as crossed at nq
                     for q in range(nc):
                         out[c, b, q] += tau[j, q]
                     cnt[c, b, nc] += 1
@@ -155,14 +161,13 @@ def _kernels(shift: bool):
             # disk j counts for r index q iff q < ncross_j, a suffix sum of cnt over ncross.
             # The box's uncensored count n(b, q) replaces the consumed cnt[c, b, q + 1]
             # (1 for the own value at l = 1), for the permutation null.
-            for q in range(nr):
+            for q in range(nq):
                 run[c, 0, q] = 0.0
                 run[c, 1, q] = 0.0
-            nck = ncross[k]
             for b in range(nl):
                 acc = 0
-                for qq in range(nr):
-                    q = nr - 1 - qq
+                for qq in range(nq):
+                    q = nq - 1 - qq
                     acc += cnt[c, b, q + 1]
                     run[c, 0, q] += out[c, b, q]
                     run[c, 1, q] += acc
@@ -186,7 +191,7 @@ def _kernels(shift: bool):
                               n_unc: nd(dtype=ti.i32, ndim=2), first: ti.i32, count: ti.i32,
                               dev2: nd(dtype=ti.f64, ndim=2), null2: nd(dtype=ti.f64, ndim=2),
                               hist: nd(dtype=ti.i64, ndim=3), hist_lo: ti.f64, hist_width: ti.f64,
-                              with_hist: ti.i32):
+                              with_hist: ti.i32, with_null: ti.i32):
         nl = values.shape[1]
         nb = hist.shape[2]
         for b in range(nl):  # each l owns its row of dev2, null2 and hist: no atomics
@@ -198,10 +203,11 @@ def _kernels(shift: bool):
                     dev2[q, b] += dev * dev
                     # E over permutations of the box mean's squared deviation: n of the origin's
                     # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1))
-                    m = n_unc[t, q]
-                    n = used[c, b, q + 1]
-                    if m > 1 and n > 0:
-                        null2[q, b] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
+                    if with_null != 0:
+                        m = n_unc[t, q]
+                        n = used[c, b, q + 1]
+                        if m > 1 and n > 0:
+                            null2[q, b] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
                     if with_hist != 0:
                         ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
                         ib = ti.min(ti.max(ib, 0), nb - 1)
@@ -310,7 +316,7 @@ def _chunks(origins: Origins, block_of_origin: np.ndarray, chunk_items: int):
 
 def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origins: Origins,
                 l_values: np.ndarray, block_of_origin: np.ndarray, n_blocks: int, *, box: str = "clip",
-                region=None, nbins: int = 100, histograms: bool = True, chunk_items: int = 4096,
+                region=None, nbins: int = 100, histograms: bool = True, null_expectation: bool = True, chunk_items: int = 4096,
                 progress: Callable[[float], None] | None = None) -> CoarseSums:
     """Accumulate m2 numerators/denominators per block, the permutation null's expected
     numerators and the histograms (see module docstring).
@@ -318,7 +324,8 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     ``tau`` [n_items, nr], ``ncross`` [n_items], ``tau_bar`` [n_t0, nr] (the per-origin mean of
     the uncensored values, as :func:`origin_moments` gives it), ``l_values`` [nl],
     ``block_of_origin`` [n_t0] int in [0, n_blocks).  ``box``: "clip" or "shift" (module
-    docstring); "shift" needs ``region``.  ``histograms=False`` skips them (``hist`` all 0).
+    docstring); "shift" needs ``region``.  ``histograms=False`` skips them (``hist`` all 0),
+    ``null_expectation=False`` the null's expected numerators (all 0).
     ``progress(fraction)`` after each chunk.
     """
     l_half, own = _l_half(l_values)
@@ -342,11 +349,12 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     _, tau_var, n_unc = origin_moments(tau, origins)
     done = 0
     for block, first, count in _chunks(origins, block_of_origin, chunk_cap):
-        values_kernel(*args, own, first, count, out, cnt, run)
+        values_kernel(*args, own, first, count, 0, out, cnt, run)
         dev2 = np.zeros((nr, nl))
         null2 = np.zeros((nr, nl))
         deviations_kernel(out, cnt, ncross, origins.origin, tau_bar, tau_var, n_unc, first, count, dev2, null2,
-                          hist, lo, width, int(histograms))
+                          hist, lo, width, int(histograms),
+                          int(null_expectation))
         num[block] += dev2
         null[block] += null2
         if own < 0:
@@ -374,7 +382,7 @@ def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_value
     cnt = np.empty((max(count, 1), l_half.size, nr + 1), np.int32)
     run = np.empty((max(count, 1), 2, nr))
     if count:
-        _kernels(_shift(box, region))[0](*_common_args(tau, ncross, origins, l_half, region), own, first, count,
+        _kernels(_shift(box, region))[0](*_common_args(tau, ncross, origins, l_half, region), own, first, count, 1,
                                          out, cnt, run)
     values = out[:count][:, inverse, :]  # sorted order
     result = np.empty_like(values)

@@ -7,7 +7,8 @@ coarse graining; xi_null(r) is the mean over such shuffles and its spread the nu
 
 * The mean needs no sampling: :mod:`hopperhet.analysis.coarse` sums its exact expectation
   (``CoarseSums.null_numerator``) in the same pass as the data.
-* The spread comes from ``K`` sampled shuffles, :func:`sampled_null_xi`.  Shuffle k orders
+* The spread comes from ``K`` sampled shuffles, :func:`sampled_null_xi`, evaluated on every
+  m-th origin (``null_origin_stride``) and pooled over origins.  Shuffle k orders
   the items of every origin by the counter-based hash of (seed, ``hopperhet.rng.STREAM_NULL``, k n_items + item)
   (:mod:`hopperhet.rng`); at each r the uncensored items take each other's values in that
   order.  That is a uniform random permutation of each origin's uncensored set at every r,
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coarse import coarse_sums, ratio_m2, xi_of_r
+from .coarse import coarse_sums
 from .origins import Origins
 
 def shuffled_tau(tau: np.ndarray, ncross: np.ndarray, origins: Origins, seed: int, sample: int) -> np.ndarray:
@@ -45,37 +46,65 @@ def shuffled_tau(tau: np.ndarray, ncross: np.ndarray, origins: Origins, seed: in
 
 @dataclass(frozen=True)
 class NullSamples:
-    """``xi`` [K, nr]: xi(r) of each sampled shuffle; ``seed``; ``sd`` [nr] their spread
-    (std, ddof 1; NaN for K < 2); ``mean`` [nr] their mean."""
+    """``xi`` [K, nr]: each sampled shuffle's xi(r) (over the sampled origins, scaled to all of
+    them); ``sd`` [nr]: the spread of xi_null over shuffles of all origins (NaN for K < 2);
+    ``seed``; ``origin_stride`` m: shuffles were evaluated on every m-th origin."""
 
     xi: np.ndarray
+    sd: np.ndarray
     seed: int
+    origin_stride: int
 
     @property
     def k(self) -> int:
         return int(self.xi.shape[0])
 
-    @property
-    def mean(self) -> np.ndarray:
-        return self.xi.mean(axis=0) if self.k else np.full(self.xi.shape[1], np.nan)
 
-    @property
-    def sd(self) -> np.ndarray:
-        return self.xi.std(axis=0, ddof=1) if self.k > 1 else np.full(self.xi.shape[1], np.nan)
+def subset_origins(origins: Origins, stride: int) -> tuple[Origins, np.ndarray, np.ndarray]:
+    """(every ``stride``-th origin as an :class:`Origins`, their indices, the item mask)."""
+    sel = np.arange(0, origins.n_t0, stride)
+    mask = np.zeros(origins.n_t0, bool)
+    mask[sel] = True
+    items = mask[origins.origin]
+    counts = origins.counts()[sel]
+    offsets = np.zeros(sel.size + 1, np.int32)
+    np.cumsum(counts, out=offsets[1:])
+    sub = Origins(t0_frames=origins.t0_frames[sel], offsets=offsets, frame=origins.frame[items],
+                  origin=np.repeat(np.arange(sel.size, dtype=np.int32), counts),
+                  disk=origins.disk[items], end=origins.end[items],
+                  position=np.ascontiguousarray(origins.position[items]))
+    return sub, sel, items
 
 
 def sampled_null_xi(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origins: Origins,
-                    l_values: np.ndarray, denominator: np.ndarray, k: int, seed: int, *, box: str = "clip",
-                    region=None, chunk_items: int = 4096, progress=None) -> NullSamples:
-    """xi(r) of ``k`` shuffles (module docstring); ``denominator`` [nr] the data's m2 denominator
-    (a permutation invariant).  ``progress(fraction)`` after each chunk of each shuffle."""
+                    l_values: np.ndarray, denominator: np.ndarray, k: int, seed: int, *, origin_stride: int = 1,
+                    box: str = "clip", region=None, chunk_items: int = 4096, progress=None) -> NullSamples:
+    """``k`` shuffles (module docstring) on every ``origin_stride``-th origin.
+
+    Origins are shuffled independently, so the variance of xi_null over shuffles is the sum of
+    the origins' own variances: each sampled origin's contribution to xi (its numerator over
+    ``denominator`` [nr], the data's, a permutation invariant) gets its variance over the k
+    shuffles (ddof 1), and their sum, scaled by n_t0 / n_sampled, is sd^2.  Pooling over
+    origins makes sd precise with few shuffles, and the stride makes them cheap.
+    """
     nr = tau.shape[1]
-    out = np.empty((k, nr))
-    one_block = np.zeros(origins.n_t0, np.int32)
+    if k == 0:
+        return NullSamples(np.zeros((0, nr)), np.full(nr, np.nan), int(seed), int(origin_stride))
+    sub, sel, items = subset_origins(origins, origin_stride)
+    tau_s, ncross_s, tau_bar_s = tau[items], ncross[items], tau_bar[sel]
+    blocks = np.arange(sub.n_t0, dtype=np.int32)
+    l_values = np.asarray(l_values, dtype=np.float64)
+    dl = np.diff(l_values)
+    per_origin = np.empty((k, sub.n_t0, nr))
     for s in range(k):
-        perm = shuffled_tau(tau, ncross, origins, seed, s)
-        sums = coarse_sums(perm, ncross, tau_bar, origins, l_values, one_block, 1, box=box, region=region,
-                           histograms=False, chunk_items=chunk_items,
+        perm = shuffled_tau(tau_s, ncross_s, sub, seed, s)
+        sums = coarse_sums(perm, ncross_s, tau_bar_s, sub, l_values, blocks, sub.n_t0, box=box, region=region,
+                           histograms=False, null_expectation=False, chunk_items=chunk_items,
                            progress=None if progress is None else (lambda f, s=s: progress((s + f) / k)))
-        out[s] = xi_of_r(ratio_m2(sums.numerator[0], denominator), l_values)
-    return NullSamples(xi=out, seed=int(seed))
+        num = sums.numerator  # [n_sub, nr, nl]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            per_origin[s] = ((num[:, :, 1:] + num[:, :, :-1]) * 0.5 * dl).sum(axis=-1) / denominator[None, :]
+    scale = origins.n_t0 / sub.n_t0
+    xi = scale * per_origin.sum(axis=1)
+    sd = np.sqrt(scale * per_origin.var(axis=0, ddof=1).sum(axis=0)) if k > 1 else np.full(nr, np.nan)
+    return NullSamples(xi=xi, sd=sd, seed=int(seed), origin_stride=int(origin_stride))

@@ -58,7 +58,48 @@ class AnalysisError(ValueError):
         self.option = option
 
 
-def choose_region(traj: Trajectory, settings: AnalysisSettings, velocities, valid) -> tuple[tuple, str]:
+#: the region's profiles and checks use at most this many evenly spaced frames (time averages)
+PROFILE_FRAMES = 1000
+
+
+@dataclass(frozen=True)
+class FlowSample:
+    """Frames for the region's time-averaged profiles: every ``step``-th frame of the record's
+    positions and velocities [F', N, 2], valid [F', N], the disks' diameters and the median one.
+    ``checked`` caches the checks of each region already checked."""
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    valid: np.ndarray
+    diameters: np.ndarray | None
+    d: float
+    step: int
+    checked: dict
+
+    @classmethod
+    def of(cls, traj: Trajectory, velocities, valid) -> "FlowSample":
+        step = max(1, math.ceil(traj.n_frames / PROFILE_FRAMES))
+        d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
+        return cls(traj.positions[::step], velocities[::step], valid[::step], traj.diameters, d, step, {})
+
+    def heuristic(self, tol: RegionTolerances, uniform=("v_y", "temperature", "area_fraction")) -> tuple:
+        return region_from_profile(self.positions, self.velocities, self.valid, diameter=self.d,
+                                   diameters=self.diameters, tolerances=tol, uniform=uniform)[0]
+
+    def checks(self, region, tol: RegionTolerances) -> dict:
+        """check_region of ``region`` with its profile under "profile" (cached)."""
+        key = tuple(region)
+        if key not in self.checked:
+            profile = channel_profile(self.positions, self.velocities, self.valid, region, diameter=self.d,
+                                      diameters=self.diameters, tolerances=tol)
+            out = check_region(profile, region, tol, v_y_columns=column_deviation(
+                self.positions, self.velocities, self.valid, region, tol.bin_height * self.d))
+            out["profile"] = profile
+            self.checked[key] = out
+        return dict(self.checked[key])
+
+
+def choose_region(traj: Trajectory, settings: AnalysisSettings, sample: FlowSample) -> tuple[tuple, str]:
     """(region, where it came from), by ``settings.region_source`` (:class:`AnalysisSettings`):
     the settings' region; else the record's ("file"); else the flow heuristic with every
     check, or the v_y-only heuristic when no row passes them all ("auto"); "checked" takes
@@ -68,41 +109,27 @@ def choose_region(traj: Trajectory, settings: AnalysisSettings, velocities, vali
         return settings.region, "settings"
     if settings.region_source == "file" and traj.region is not None:
         return traj.region, "file"
-    d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
     tol = settings.region_tolerances()
     if settings.region_source == "checked" and traj.region is not None:
-        if _region_checks(traj, traj.region, velocities, valid, tol)["passed"]:
+        if sample.checks(traj.region, tol)["passed"]:
             return traj.region, "file (passes the region checks)"
         try:
-            region = region_from_profile(traj.positions, velocities, valid, diameter=d, diameters=traj.diameters,
-                                         tolerances=tol)[0]
+            region = sample.heuristic(tol)
         except ValueError:
             return traj.region, "file (fails the region checks; the flow heuristic found no region that passes them)"
-        if _region_checks(traj, region, velocities, valid, tol)["passed"]:
+        if sample.checks(region, tol)["passed"]:
             return region, "flow heuristic (the file's region fails the region checks)"
         return traj.region, "file (fails the region checks; so does the flow heuristic's)"
     try:
-        return region_from_profile(traj.positions, velocities, valid, diameter=d, diameters=traj.diameters,
-                                   tolerances=tol)[0], "flow heuristic"
+        return sample.heuristic(tol), "flow heuristic"
     except ValueError as first:
         loose = RegionTolerances(v_y=tol.v_y, margin=0.0, bin_height=tol.bin_height)
         try:
-            region = region_from_profile(traj.positions, velocities, valid, diameter=d, diameters=traj.diameters,
-                                         tolerances=loose, uniform=("v_y",))[0]
+            region = sample.heuristic(loose, uniform=("v_y",))
         except ValueError as exc:
             raise AnalysisError(f"no analysis region given and none found from the flow ({exc}); pass one",
                                 option="region") from None
         return region, f"flow heuristic, v_y only ({first})"
-
-
-def _region_checks(traj: Trajectory, region, velocities, valid, tol: RegionTolerances) -> dict:
-    d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
-    profile = channel_profile(traj.positions, velocities, valid, region, diameter=d, diameters=traj.diameters,
-                              tolerances=tol)
-    checks = check_region(profile, region, tol, v_y_columns=column_deviation(traj.positions, velocities, valid,
-                                                                             region, tol.bin_height * d))
-    checks["profile"] = profile
-    return checks
 
 
 def extended_follow_region(profile: Profile, region, tolerance: float, margin: float) -> tuple:
@@ -154,11 +181,12 @@ def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
     present, reinserted = traj.present_mask(), traj.reinserted_mask()
     vel, vel_ok = flow.disk_velocities(traj.positions, traj.times, present, reinserted, traj.velocities,
                                        settings.velocity_source)
-    region, region_source = choose_region(traj, settings, vel, vel_ok)
-    d = 1.0 if traj.diameters is None else float(np.median(traj.diameters))
-    tol = settings.region_tolerances()
-    checks = _region_checks(traj, region, vel, vel_ok, tol)
+    sample = FlowSample.of(traj, vel, vel_ok)
+    region, region_source = choose_region(traj, settings, sample)
+    d = sample.d
+    checks = sample.checks(region, settings.region_tolerances())
     profile = checks.pop("profile")
+    checks["profile_frame_step"] = sample.step
     in_a = in_region(traj.positions, region) & present
     v_f, _ = flow.flow_velocity(vel, vel_ok, in_a)
     del vel, vel_ok
@@ -276,7 +304,8 @@ def _xi_estimate(tau, ncross, origins: Origins, r, l_values, valid, blocks, n_bl
     xi, xi_null = coarse.xi_of_r(m2, l_values), coarse.xi_of_r(m2_null, l_values)
     report.stage("null", start)
     samples = null.sampled_null_xi(tau, ncross, tau_bar, origins, l_values, sums.denominator.sum(axis=0),
-                                   settings.null_samples, settings.null_seed, box=settings.box, region=region,
+                                   settings.null_samples, settings.null_seed,
+                                   origin_stride=settings.null_origin_stride, box=settings.box, region=region,
                                    chunk_items=settings.chunk_items,
                                    progress=lambda fr: report.stage("null", start + width * fr))
     errors = jackknife(sums, r, l_values, valid)

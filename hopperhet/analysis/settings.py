@@ -123,9 +123,10 @@ class AnalysisSettings:
       wording) or "shift" (slid inside A, so m2(r, l) = 0 once the box covers A):
       :mod:`hopperhet.analysis.coarse`.
     * ``c_max``: r_c is looked for only where the censored fraction c(r) <= c_max (0.5).
-    * ``null_samples`` (K) and ``null_seed``: the permutation null's sampled shuffles, for its
-      spread (its mean is exact): :mod:`hopperhet.analysis.null`.  0 skips the sampling
-      (then the significance test uses the jackknife error alone).
+    * ``null_samples`` (K), ``null_seed`` and ``null_origin_stride`` (m): the permutation null's
+      sampled shuffles, on every m-th origin, for its spread (its mean is exact):
+      :mod:`hopperhet.analysis.null`.  K = 0 skips the sampling (then the significance test
+      uses the jackknife error alone); the defaults (K = 2, m = 8) are benchmarks/bench_null.py's choice.
     * ``subtract_static``: also report the estimate with the static part of the mobility
       removed: each tau_R^i(r; t0) minus the time-averaged tau_R(r) map, in cells of
       ``static_cell`` d, at the disk's position at t0 (:mod:`hopperhet.analysis.static`).
@@ -164,8 +165,9 @@ class AnalysisSettings:
     follow_region: tuple[float, float, float, float] | None = None
     box: str = "clip"
     c_max: float = 0.5
-    null_samples: int = 8
+    null_samples: int = 2
     null_seed: int = 0
+    null_origin_stride: int = 8
     subtract_static: bool = False
     static_cell: float = 2.0
     stride: int = 10
@@ -211,6 +213,7 @@ class AnalysisSettings:
         set_("c_max", _number("c_max", self.c_max, 0.0, 1.0))
         _int("null_samples", self.null_samples, 0, 10**4)
         _int("null_seed", self.null_seed, 0, 2**63 - 1)
+        _int("null_origin_stride", self.null_origin_stride, 1, 10**9)
         if not isinstance(self.subtract_static, (bool, np.bool_)):
             raise SettingsError("subtract_static", self.subtract_static, "true or false")
         set_("subtract_static", bool(self.subtract_static))
