@@ -9,7 +9,8 @@
    (r 0.05..1.5 step 0.05, l 1..L step 0.5, stride 10) and writes the results file; it
    reports the wall time of each part, the peak resident memory (``ru_maxrss``) and the
    peak traced Python/NumPy allocation (``tracemalloc``; Taichi's own memory is not traced).
-   Targets: <= 60 s and <= 4 GB.
+   Targets (the analysis with its permutation null, issue 13): run_analysis in <= 10 s on 2
+   cores and <= 4 GB.
 3. MSD against ``freud.msd.MSD`` (window mode) on the same data: the record's flow-subtracted
    displacements with re-insertion jumps removed, every disk followed over the whole record,
    every frame a time origin.  freud gives all lags by FFT; hopperhet evaluates its
@@ -242,11 +243,12 @@ def main(argv=None) -> int:
         print(json.dumps(msd, indent=2))
         return 0
     report = {
-        "benchmark": "hopperhet analysis, synthetic channel_flow record, default settings (stride 10)",
+        "benchmark": "hopperhet analysis with the permutation null, synthetic channel_flow record, default settings "
+                     "(stride 10, null K = 2 on every 8th origin)",
         "record": {"frames": args.frames, "disks": args.disks, "file_bytes": size, "generation_s": t_gen},
         "analysis": analysis,
-        "targets": {"wall_s": 60, "memory_gb": 4,
-                    "met": analysis["wall_s"]["total"] <= 60 and analysis["peak_rss_gb"] <= 4},
+        "targets": {"analysis_wall_s": 10, "memory_gb": 4,
+                    "met": analysis["wall_s"]["analysis"] <= 10 and analysis["peak_rss_gb"] <= 4},
         "msd_vs_freud": msd,
         "machine": machine,
         "versions": versions,

@@ -39,7 +39,7 @@ def analyze(
                                            "the flow heuristic's (checked); always the heuristic (auto); the file's (file)."),
     region_margin: float = typer.Option(5.0, "--region-margin", metavar="D",
                                         help="Least distance (d) of A from the free surface and the funnel."),
-    follow: str = typer.Option("paper", "--follow", metavar="paper|extended",
+    follow: str = typer.Option("extended", "--follow", metavar="paper|extended",
                                help="Censor a disk when it leaves A (paper), or follow it on up and down the channel "
                                     "where v_y stays A's (extended)."),
     follow_margin: float = typer.Option(10.0, "--follow-margin", metavar="D",
@@ -47,7 +47,7 @@ def analyze(
     follow_region: Optional[str] = typer.Option(None, "--follow-region", metavar="X0,X1,Y0,Y1",
                                                 help="Follow disks that start in A inside this larger rectangle "
                                                      "(overrides --follow)."),
-    box: str = typer.Option("clip", "--box", metavar="clip|shift",
+    box: str = typer.Option("shift", "--box", metavar="clip|shift",
                             help="Coarse-graining box centred on the disk and clipped to A (clip), or slid inside A "
                                  "(shift: m2 = 0 once a box covers A)."),
     c_max: float = typer.Option(0.5, "--c-max", metavar="C",

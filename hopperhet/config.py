@@ -31,6 +31,11 @@ ASSUMED = {
     "hopper.keep_exit_velocity": "re-inserted disks start at rest (MODEL.md, assumed)",
     "hopper.outlet_rule": "reflection v_y -> |v_y| with probability p at the opening line (assumed)",
     "corner.rule": "opening edges collide as zero-radius corners with the wall rule (assumed)",
+    "hopper.regime_criteria": "W, the funnel angle and the re-insertion rule are to be chosen by a regime study "
+                              "against criteria fixed before it, never by r_c: a region A at least 10 d wide and "
+                              "20 d tall, uniform in v_y along and across the flow (10%), granular temperature (25%) "
+                              "and area fraction (3%), at least 5 d from the free surface and the funnel, at every "
+                              "paper v_f (README 'Choosing the hopper'; assumed)",
 }
 
 

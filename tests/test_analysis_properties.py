@@ -7,8 +7,10 @@ from hopperhet.analysis.pipeline import prepare
 from hopperhet.analysis.relaxation import first_passage_times
 
 FAST = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# follow = "paper": the extended policy grows A along y, the flow's direction in a hopper, so it
+# is not invariant under a quarter turn by design
 OPTS = AnalysisSettings(r_grid=(0.05, 0.6, 0.05), l_grid=(1.0, 4.0, 1.0), stride=4, hist_bins=10,
-                        map_l=(1.0, 2.0), n_blocks=2)
+                        map_l=(1.0, 2.0), n_blocks=2, follow="paper")
 
 
 def walkers(seed, n_frames=30, n_disks=16, drift=(0.0, -0.05)):

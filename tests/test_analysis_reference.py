@@ -117,6 +117,20 @@ def ref_tau(traj, walk, r):
     return np.nan
 
 
+def in_box(p, c, l, region, box):
+    """p inside the l x l box of centre c: centred (clip; A clips it), or slid inside A (shift)."""
+    h = l / 2
+    if box == "clip":
+        return max(abs(p[0] - c[0]), abs(p[1] - c[1])) <= h
+    for ax, (a0, a1) in enumerate(((region[0], region[1]), (region[2], region[3]))):
+        if 2 * h >= a1 - a0:
+            continue
+        s = min(max(c[ax] - h, a0), a1 - 2 * h)
+        if not s <= p[ax] <= s + 2 * h:
+            return False
+    return True
+
+
 def reference(traj, region, r, l_values, stride, map_l, lags, settings):
     v, ok = ref_velocities(traj)
     in_a = ref_in_a(traj, region)
@@ -141,7 +155,7 @@ def reference(traj, region, r, l_values, stride, map_l, lags, settings):
             return tau[t0, i][q]
         xi, yi = traj.positions[t0, i]
         vals = [tau[t0, j][q] for j in members[t0] if np.isfinite(tau[t0, j][q])
-                and max(abs(traj.positions[t0, j, 0] - xi), abs(traj.positions[t0, j, 1] - yi)) <= l / 2]
+                and (j == i or in_box(traj.positions[t0, j], (xi, yi), l, region, settings.box))]
         return sum(vals) / len(vals) if vals else np.nan
 
     num = np.zeros((nr, nl))
@@ -207,12 +221,15 @@ def ref_msd(traj, ref, lags, r_c, settings, region):
 
 
 # ----------------------------------------------------------------------------- tests
-@pytest.mark.parametrize("seed,velocities", [(1, False), (2, True), (3, False)])
-def test_kernels_match_reference(seed, velocities):
+@pytest.mark.parametrize("seed,velocities,box", [(1, False, "clip"), (2, True, "shift"), (3, False, "clip"),
+                                               (4, False, "shift")])
+def test_kernels_match_reference(seed, velocities, box):
+    """The paper's follow rule (the reference follows a disk only inside A), both box rules."""
     traj = random_record(seed, velocities=velocities)
     region = traj.region
     base = dict(r_grid=(0.1, 0.9, 0.1), l_grid=(1.0, 4.0, 0.5), stride=3, hist_bins=12,
-                msd_points_per_decade=30, chunk_items=7, n_blocks=3)
+                msd_points_per_decade=30, chunk_items=7, n_blocks=3, follow="paper", box=box,
+                region_source="file")
     # slow/fast bands (in units of t_cross) chosen from a first run so both groups have disks
     first = run_analysis(traj, AnalysisSettings(**base))
     # (nudged off the data: a band edge equal to a tau_R^c would test round-off, not the MSD)

@@ -160,10 +160,10 @@ class AnalysisSettings:
     region_tol_temperature: float = 0.25
     region_tol_area_fraction: float = 0.03
     region_margin: float = 5.0
-    follow: str = "paper"
+    follow: str = "extended"
     follow_margin: float = 10.0
     follow_region: tuple[float, float, float, float] | None = None
-    box: str = "clip"
+    box: str = "shift"
     c_max: float = 0.5
     null_samples: int = 2
     null_seed: int = 0
