@@ -66,6 +66,13 @@ def test_existing_output_is_refused_and_untouched(run_file, tmp_path):
     (["--stride", "0"], "--stride"),
     (["--stride", "100000"], "--stride"),  # longer than the record
     (["--threads", "0"], "--threads"),
+    (["--c-max", "1.5"], "--c-max"),
+    (["--box", "round"], "--box"),
+    (["--follow", "sideways"], "--follow"),
+    (["--region-source", "guess"], "--region-source"),
+    (["--null-samples", "-1"], "--null-samples"),
+    (["--null-origin-stride", "0"], "--null-origin-stride"),
+    (["--static-cell", "0"], "--static-cell"),
 ])
 def test_bad_options_exit_2_and_name_the_option(run_file, tmp_path, args, option):
     out = tmp_path / "bad.h5"
@@ -99,3 +106,19 @@ def test_imports_stay_light(tmp_path):
     # run outside the work tree, so the installed package is imported, not the source folder
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
     assert out.stdout.strip() == "[]"
+
+
+def test_a_failed_condition_is_one_warning_line_and_the_summary_says_why(run_file, tmp_path):
+    """A 10 x 10 lattice with 5 x 5 domains over 60 frames: no r_c can be measured, and the
+    region (the record's, no funnel or free surface) fails the margin checks."""
+    out = tmp_path / "res.h5"
+    result = invoke(run_file, "-o", out, "--r-grid", "0.05:0.4:0.05", "--stride", "5", "--subtract-static")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout[result.stdout.index("{"):])
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("Warning:")]
+    assert any("region checks" in w for w in warnings)
+    if not summary["r_c_valid"]:
+        assert any(w.startswith("Warning: r_c is not measured: ") and summary["r_c_reason"] in w for w in warnings)
+    assert summary["region_checks_passed"] is False
+    assert set(summary["static_removed"]) >= {"r_c", "xi_star", "r_c_valid", "xi_excess_star"}
+    assert len(warnings) == len(load_results(out).warnings)

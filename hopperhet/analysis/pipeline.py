@@ -18,8 +18,8 @@ import numpy as np
 from . import coarse, flow, msd as msd_mod, null, relaxation, static
 from .fits import fit_power_law
 from .origins import Origins, build_origins, origin_frames
-from .region import (Profile, RegionTolerances, channel_profile, check_region, column_deviation, in_region, region_from_profile,
-                     region_side_lengths)
+from .region import (Profile, RegionTolerances, channel_profile, check_region, column_deviation, in_region,
+                     region_from_profile, region_side_lengths)
 from .results import AnalysisResult
 from .settings import AnalysisSettings
 from .significance import estimate_peak, valid_r
