@@ -236,7 +236,8 @@ def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np
        flow, |median| below 1e-12 (x1 - x0)): the same test :func:`check_region` applies.
     4. Across the flow: while the time-averaged v_y of A's columns (``bin_height`` d wide)
        varies by more than the v_y tolerance (:func:`column_deviation`), A sheds a column at
-       each side, keeping at least 4 d of width.
+       each side, keeping at least 4 d of width; the rows are then chosen again on the
+       narrower band (its temperature and area fraction differ), until the band stays put.
 
     Raises ValueError when no row qualifies; the message says which condition removed them.
     """
@@ -255,6 +256,26 @@ def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np
     n_bins = max(1, int(math.ceil((y_max - y_min) / h)))
     edges = y_min + h * np.arange(n_bins + 1)
     edges[-1] = max(edges[-1], y_max)
+    # rows are chosen on the band, the band narrowed where v_y varies across it, and the rows
+    # chosen again on the narrower band, until the band stays put
+    for _ in range(int((x1 - x0) / (2 * h)) + 2):
+        prof, (y0, y1) = _uniform_rows(positions, velocities, valid, diameters, x0, x1, edges, d, tol, uniform,
+                                       dense_fraction)
+        if "v_y" not in uniform:
+            break
+        nx0, nx1 = x0, x1  # shed edge columns, symmetrically, while v_y varies across the band
+        while column_deviation(positions, velocities, valid, (nx0, nx1, y0, y1), h) > tol.v_y and \
+                nx1 - nx0 - 2 * h >= 4 * d:
+            nx0, nx1 = nx0 + h, nx1 - h
+        if (nx0, nx1) == (x0, x1):
+            break
+        x0, x1 = nx0, nx1
+    return validate_region((x0, x1, y0, y1)), prof
+
+
+def _uniform_rows(positions, velocities, valid, diameters, x0, x1, edges, d, tol: RegionTolerances, uniform,
+                  dense_fraction) -> tuple[Profile, tuple[float, float]]:
+    """(the band's profile, (y0, y1) of its longest uniform run of candidate rows)."""
     prof = flow_profile(positions, velocities, valid, diameters, x0=x0, x1=x1, y_edges=edges, diameter=d)
     phi = prof.area_fraction
     ok = prof.full & (prof.count > 0) & (phi >= dense_fraction * phi.max())
@@ -272,11 +293,7 @@ def region_from_profile(positions: np.ndarray, velocities: np.ndarray, valid: np
     if hi - lo == 0:
         raise ValueError(f"no row is uniform in {', '.join(uniform)} within the tolerances "
                          f"({', '.join(f'{n} {getattr(tol, n):g}' for n in uniform)})")
-    y0, y1 = float(edges[lo]), float(edges[hi])
-    if "v_y" in uniform:  # shed edge columns, symmetrically, while v_y varies across the band
-        while column_deviation(positions, velocities, valid, (x0, x1, y0, y1), h) > tol.v_y and x1 - x0 - 2 * h >= 4 * d:
-            x0, x1 = x0 + h, x1 - h
-    return validate_region((x0, x1, y0, y1)), prof
+    return prof, (float(edges[lo]), float(edges[hi]))
 
 
 def uniform_run(ok: np.ndarray, values: list[np.ndarray], tolerances: list[float], *, skip_zero: list[bool],
