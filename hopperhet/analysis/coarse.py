@@ -35,9 +35,9 @@ with n the uncensored disks in B_i(l), while the denominator of m2 is a permutat
 So m2_null = sum_{t0, i} sigma^2 (M - n_i) / (n_i (M - 1)) / denominator exactly, with no sampling.
 
 Algorithm: one kernel launch per chunk of centres (chunks never straddle a block of t0).
-Each centre visits every disk in A at the same t0 that a box can reach (a window of a
-y-sorted list: |dy| <= l_max / 2, or l_max when boxes shift), bins it on the l grid (the
-smallest l whose box holds it: boxes are nested in l under both rules) and adds the disk's
+Each centre visits every disk in A at the same t0 inside the y extent of its largest box
+(a window of a y-sorted list; every smaller box lies inside the largest), bins it on the l
+grid (the smallest l whose box holds it: boxes are nested in l under both rules) and adds the disk's
 crossed tau values to that bin; cumulative sums over bins then give every l at once, with
 no search per l.  A centre needs r only where it is itself uncensored (q < ncross), so it
 stops there (the maps, which show every r, do not).  The work is O(n_A^2 nr) per origin.  Each centre writes only its own
@@ -128,20 +128,29 @@ def _kernels(shift: bool):
             xk = pos[k, 0]
             yk = pos[k, 1]
             l0 = l_half[0]
-            reach = l_half[nl - 1]
+            # the largest box holds every smaller one (boxes are nested in l): its y extent
+            h_max = l_half[nl - 1]
+            y_lo = yk - h_max
+            y_hi = yk + h_max
             if ti.static(shift):
-                reach *= 2.0  # a slid box reaches up to 2h from its centre
-            # the disks of origin t with |y - yk| <= reach: a window of the y-sorted list
+                if 2.0 * h_max >= y1 - y0:
+                    y_lo, y_hi = y0, y1
+                else:
+                    y_lo = ti.min(ti.max(yk - h_max, y0), y1 - 2.0 * h_max)
+                    y_hi = y_lo + 2.0 * h_max
+                y_lo = ti.min(y_lo, yk)  # the centre always (its own bin is 0, whatever the round-off)
+                y_hi = ti.max(y_hi, yk)
+            # the disks of origin t with y_lo <= y <= y_hi: a window of the y-sorted list
             lo = offsets[t]
             hi = offsets[t + 1]
             while lo < hi:
                 mid = (lo + hi) // 2
-                if y_sorted[mid] < yk - reach:
+                if y_sorted[mid] < y_lo:
                     lo = mid + 1
                 else:
                     hi = mid
             jj = lo
-            while jj < offsets[t + 1] and y_sorted[jj] <= yk + reach:
+            while jj < offsets[t + 1] and y_sorted[jj] <= y_hi:
                 j = by_y[jj]
                 jj += 1
                 b = nl
