@@ -54,7 +54,7 @@ import numpy as np
 
 from ._taichi import ensure_taichi
 from .origins import Origins
-from .relaxation import segment_sum
+from .relaxation import mean_per_origin, segment_sum
 
 
 @functools.cache
@@ -294,15 +294,14 @@ def deviation_range(tau: np.ndarray, tau_bar: np.ndarray, origins: Origins) -> t
 
 
 def origin_moments(tau: np.ndarray, origins: Origins) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(tau_bar, sigma^2, M), each [n_t0, nr]: the mean, the population variance (1/M) and the
-    number M of the uncensored values of each origin."""
+    """(tau_bar, sigma^2, M), each [n_t0, nr]: the mean (:func:`~.relaxation.mean_per_origin`),
+    the population variance (1/M) and the number M of the uncensored values of each origin."""
     finite = np.isfinite(tau)
     counts = segment_sum(finite.astype(np.int64), origins.offsets)
+    mean = mean_per_origin(tau, origins)
+    dev = np.where(finite, tau - mean[origins.origin], 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        mean = segment_sum(np.where(finite, tau, 0.0), origins.offsets) / counts
-        dev = np.where(finite, tau - mean[origins.origin], 0.0)
         var = segment_sum(dev * dev, origins.offsets) / counts
-    mean[counts == 0] = np.nan
     var[counts == 0] = 0.0
     return mean, var, counts.astype(np.int32)
 
