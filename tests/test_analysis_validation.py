@@ -40,7 +40,7 @@ def test_planted_domains_excess_grows_with_the_domain_side(planted):
 
 def test_no_domain_control_has_no_valid_peak_and_no_excess(planted):
     """No spurious heterogeneity: xi never exceeds its null by more than 3 errors.  Measured:
-    at large r the excess turns slightly negative (-0.07 at r = 0.95, 5% of xi_null), because
+    at large r the excess turns slightly negative (about -5% of xi_null; |excess| <= 0.055), because
     censoring at A's edges narrows the spread of tau_R where boxes hold few disks, which the
     exchangeable null does not know; it stays below 10% of the null."""
     res = planted[None]
