@@ -63,17 +63,6 @@ def _kernels(shift: bool):
     nd = ti.types.ndarray
 
     @ti.func
-    def in_box(c, p, lo, hi, h):
-        """p inside the side-2h interval of centre c: centred (|p - c| <= h, clipped to A by the caller),
-        or with ``shift`` slid inside [lo, hi] (all of it once 2h >= hi - lo)."""
-        inside = ti.abs(p - c) <= h
-        if ti.static(shift):
-            whole = 2.0 * h >= hi - lo
-            a = ti.min(ti.max(c - h, lo), hi - 2.0 * h)
-            inside = whole | ((p >= a) & (p <= a + 2.0 * h))
-        return inside
-
-    @ti.func
     def centred_bin(d, l_half: ti.template(), l0, inv_step):
         """The first bin b with d <= l_half[b] (nl when d exceeds every half side)."""
         nl = l_half.shape[0]
@@ -89,16 +78,18 @@ def _kernels(shift: bool):
         return res
 
     @ti.func
-    def shifted_bin(c, p, lo, hi, l_half: ti.template(), l0, inv_step):
-        """The first bin whose slid box holds p along one axis: nested boxes, and the slid box
-        contains the clipped centred one, so walk down from the centred bin."""
-        nl = l_half.shape[0]
-        b = ti.min(centred_bin(ti.abs(p - c), l_half, l0, inv_step), nl - 1)
-        res = nl
-        if in_box(c, p, lo, hi, l_half[b]):
-            while b > 0 and in_box(c, p, lo, hi, l_half[b - 1]):
-                b -= 1
-            res = b
+    def slid_half(c, p, lo, hi):
+        """The smallest half side h whose box of centre c, slid inside [lo, hi], holds p (one axis).
+
+        The box [a, a + 2h], a = clamp(c - h, lo, hi - 2h), holds p >= c iff p - c <= h or
+        p - lo <= 2h (its top edge is clamp(c + h, lo + 2h, hi) and p <= hi), and p < c iff
+        c - p <= h or hi - p <= 2h; once 2h >= hi - lo (the box spans [lo, hi]) both hold.
+        """
+        res = 0.0
+        if p >= c:
+            res = ti.min(p - c, 0.5 * (p - lo))
+        else:
+            res = ti.min(c - p, 0.5 * (hi - p))
         return res
 
     @ti.kernel
@@ -154,13 +145,12 @@ def _kernels(shift: bool):
                 j = by_y[jj]
                 jj += 1
                 b = nl
+                d = 0.0
                 if ti.static(shift):
-                    b = ti.max(shifted_bin(xk, pos[j, 0], x0, x1, l_half, l0, inv_step),
-                               shifted_bin(yk, pos[j, 1], y0, y1, l_half, l0, inv_step))
-                    if j == k:
-                        b = 0
+                    d = ti.max(slid_half(xk, pos[j, 0], x0, x1), slid_half(yk, pos[j, 1], y0, y1))
                 else:
-                    b = centred_bin(ti.max(ti.abs(pos[j, 0] - xk), ti.abs(pos[j, 1] - yk)), l_half, l0, inv_step)
+                    d = ti.max(ti.abs(pos[j, 0] - xk), ti.abs(pos[j, 1] - yk))
+                b = centred_bin(d, l_half, l0, inv_step)
                 if b < nl:
                     nc = ti.min(ncross[j], nq)  # a neighbour crossed beyond nq counts as crossed at nq
                     for q in range(nc):
