@@ -34,16 +34,18 @@ without replacement deviates from tau_bar by
 with n the uncensored disks in B_i(l), while the denominator of m2 is a permutation invariant.
 So m2_null = sum_{t0, i} sigma^2 (M - n_i) / (n_i (M - 1)) / denominator exactly, with no sampling.
 
-Algorithm: one kernel launch per chunk of centres (chunks never straddle a block of t0).
+Algorithm: one kernel launch per chunk of whole origins (about ``chunk_items`` centres).
 Each centre visits every disk in A at the same t0 inside the y extent of its largest box
-(a window of a y-sorted list; every smaller box lies inside the largest), bins it on the l
-grid (the smallest l whose box holds it: boxes are nested in l under both rules) and adds the disk's
-crossed tau values to that bin; cumulative sums over bins then give every l at once, with
-no search per l.  A centre needs r only where it is itself uncensored (q < ncross), so it
-stops there (the maps, which show every r, do not).  The work is O(n_A^2 nr) per origin.  Each centre writes only its own
-values; a second kernel, parallel over l, sums the squared deviations (and their null
-expectation) and fills the histograms over the centres in a fixed order, so results do not
-depend on the thread count.
+(a window of a y-sorted copy of the positions, ncross and tau; every smaller box lies inside
+the largest), bins it on the l grid (the smallest l whose box holds it: boxes are nested in l
+under both rules; for a slid box the smallest half side that holds the disk is closed-form)
+and adds the disk's crossed tau values to that bin; cumulative sums over bins then give every
+l at once, with no search per l.  A centre needs r only where it is itself uncensored
+(q < ncross), so it stops there (the maps, which show every r, do not).  The work is
+O(n_A^2 nr) per origin.  Each centre writes only its own values; a second kernel, parallel
+over (origin, l), sums each origin's squared deviations (and their null expectation) over its
+centres in a fixed order and fills the histograms; the per-origin sums are added into their
+blocks in origin order, so results depend neither on the thread count nor on ``chunk_items``.
 """
 
 import functools
@@ -55,6 +57,10 @@ import numpy as np
 from ._taichi import ensure_taichi
 from .origins import Origins
 from .relaxation import mean_per_origin, segment_sum
+
+
+#: Empty loop slots per work item of :func:`_kernels`' deviation pass (load balance only).
+PAD = 16
 
 
 @functools.cache
@@ -95,8 +101,9 @@ def _kernels(shift: bool):
     @ti.kernel
     def coarse_grain_chunk(pos: nd(dtype=ti.f64, ndim=2), tau: nd(dtype=ti.f64, ndim=2),
                            ncross: nd(dtype=ti.i32, ndim=1), origin: nd(dtype=ti.i32, ndim=1),
-                           offsets: nd(dtype=ti.i32, ndim=1), by_y: nd(dtype=ti.i32, ndim=1),
-                           y_sorted: nd(dtype=ti.f64, ndim=1), l_half: nd(dtype=ti.f64, ndim=1),
+                           offsets: nd(dtype=ti.i32, ndim=1), x_sorted: nd(dtype=ti.f64, ndim=1),
+                           y_sorted: nd(dtype=ti.f64, ndim=1), nc_sorted: nd(dtype=ti.i32, ndim=1),
+                           tau_sorted: nd(dtype=ti.f64, ndim=2), l_half: nd(dtype=ti.f64, ndim=1),
                            inv_step: ti.f64, bounds: nd(dtype=ti.f64, ndim=1), own_index: ti.i32,
                            first: ti.i32, count: ti.i32, all_r: ti.i32, out: nd(dtype=ti.f64, ndim=3),
                            cnt: nd(dtype=ti.i32, ndim=3), run: nd(dtype=ti.f64, ndim=3)):
@@ -112,9 +119,9 @@ def _kernels(shift: bool):
                 nq = nck
             for b in range(nl):
                 for q in range(nq):
-                    out[c, b, q] = 0.0
+                    out[b, c, q] = 0.0
                 for q in range(nq + 1):
-                    cnt[c, b, q] = 0
+                    cnt[b, c, q] = 0
             t = origin[k]
             xk = pos[k, 0]
             yk = pos[k, 1]
@@ -141,24 +148,23 @@ def _kernels(shift: bool):
                 else:
                     hi = mid
             jj = lo
+            # (positions, ncross and tau copied in that order: the neighbours stream through memory)
             while jj < offsets[t + 1] and y_sorted[jj] <= y_hi:
-                j = by_y[jj]
-                jj += 1
-                b = nl
                 d = 0.0
                 if ti.static(shift):
-                    d = ti.max(slid_half(xk, pos[j, 0], x0, x1), slid_half(yk, pos[j, 1], y0, y1))
+                    d = ti.max(slid_half(xk, x_sorted[jj], x0, x1), slid_half(yk, y_sorted[jj], y0, y1))
                 else:
-                    d = ti.max(ti.abs(pos[j, 0] - xk), ti.abs(pos[j, 1] - yk))
+                    d = ti.max(ti.abs(x_sorted[jj] - xk), ti.abs(y_sorted[jj] - yk))
                 b = centred_bin(d, l_half, l0, inv_step)
                 if b < nl:
-                    nc = ti.min(ncross[j], nq)  # a neighbour crossed beyond nq counts as crossed at nq
+                    nc = ti.min(nc_sorted[jj], nq)  # a neighbour crossed beyond nq counts as crossed at nq
                     for q in range(nc):
-                        out[c, b, q] += tau[j, q]
-                    cnt[c, b, nc] += 1
+                        out[b, c, q] += tau_sorted[jj, q]
+                    cnt[b, c, nc] += 1
+                jj += 1
             # one pass over (l, r): running sums over bins give the box l_b (all bins <= b);
             # disk j counts for r index q iff q < ncross_j, a suffix sum of cnt over ncross.
-            # The box's uncensored count n(b, q) replaces the consumed cnt[c, b, q + 1]
+            # The box's uncensored count n(b, q) replaces the consumed cnt[b, c, q + 1]
             # (1 for the own value at l = 1), for the permutation null.
             for q in range(nq):
                 run[c, 0, q] = 0.0
@@ -167,8 +173,8 @@ def _kernels(shift: bool):
                 acc = 0
                 for qq in range(nq):
                     q = nq - 1 - qq
-                    acc += cnt[c, b, q + 1]
-                    run[c, 0, q] += out[c, b, q]
+                    acc += cnt[b, c, q + 1]
+                    run[c, 0, q] += out[b, c, q]
                     run[c, 1, q] += acc
                     n = run[c, 1, q]
                     val = ti.cast(ti.math.nan, ti.f64)
@@ -180,37 +186,47 @@ def _kernels(shift: bool):
                             used = 1
                     elif n > 0:
                         val = run[c, 0, q] / n
-                    out[c, b, q] = val
-                    cnt[c, b, q + 1] = used
+                    out[b, c, q] = val
+                    cnt[b, c, q + 1] = used
 
     @ti.kernel
     def accumulate_deviations(values: nd(dtype=ti.f64, ndim=3), used: nd(dtype=ti.i32, ndim=3),
-                              ncross: nd(dtype=ti.i32, ndim=1), origin: nd(dtype=ti.i32, ndim=1),
+                              ncross: nd(dtype=ti.i32, ndim=1), offsets: nd(dtype=ti.i32, ndim=1),
                               tau_bar: nd(dtype=ti.f64, ndim=2), tau_var: nd(dtype=ti.f64, ndim=2),
-                              n_unc: nd(dtype=ti.i32, ndim=2), first: ti.i32, count: ti.i32,
-                              dev2: nd(dtype=ti.f64, ndim=2), null2: nd(dtype=ti.f64, ndim=2),
+                              n_unc: nd(dtype=ti.i32, ndim=2), first_origin: ti.i32, first: ti.i32,
+                              dev2: nd(dtype=ti.f64, ndim=3), null2: nd(dtype=ti.f64, ndim=3),
                               hist: nd(dtype=ti.i64, ndim=3), hist_lo: ti.f64, hist_width: ti.f64,
                               with_hist: ti.i32, with_null: ti.i32):
-        nl = values.shape[1]
+        n_o, nl, nr = dev2.shape[0], dev2.shape[1], dev2.shape[2]
         nb = hist.shape[2]
-        for b in range(nl):  # each l owns its row of dev2, null2 and hist: no atomics
-            for c in range(count):
-                k = first + c
-                t = origin[k]
-                for q in range(ncross[k]):
-                    dev = values[c, b, q] - tau_bar[t, q]
-                    dev2[q, b] += dev * dev
-                    # E over permutations of the box mean's squared deviation: n of the origin's
-                    # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1))
-                    if with_null != 0:
-                        m = n_unc[t, q]
-                        n = used[c, b, q + 1]
-                        if m > 1 and n > 0:
-                            null2[q, b] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
-                    if with_hist != 0:
-                        ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
-                        ib = ti.min(ti.max(ib, 0), nb - 1)
-                        hist[q, b, ib] += 1
+        # one (origin, l) per work item, its centres summed in order: each item owns its rows
+        # dev2[o, b, :] and null2[o, b, :] (deterministic, no atomics).  Taichi's CPU range-for
+        # hands out iterations in blocks of hundreds, so the loop runs over PAD slots per item
+        # (all but the first empty) to spread the items over every thread.
+        for p in range(n_o * nl * PAD):
+            if p % PAD == 0:
+                o = p // (nl * PAD)
+                b = (p // PAD) % nl
+                t = first_origin + o
+                for q in range(nr):
+                    dev2[o, b, q] = 0.0
+                    null2[o, b, q] = 0.0
+                for k in range(offsets[t], offsets[t + 1]):
+                    c = k - first
+                    for q in range(ncross[k]):
+                        dev = values[b, c, q] - tau_bar[t, q]
+                        dev2[o, b, q] += dev * dev
+                        # E over permutations of the box mean's squared deviation: n of the origin's
+                        # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1))
+                        if with_null != 0:
+                            m = n_unc[t, q]
+                            n = used[b, c, q + 1]
+                            if m > 1 and n > 0:
+                                null2[o, b, q] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
+                        if with_hist != 0:
+                            ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
+                            ib = ti.min(ti.max(ib, 0), nb - 1)
+                            ti.atomic_add(hist[q, b, ib], 1)  # integer counts: any order gives the same
 
     return coarse_grain_chunk, accumulate_deviations
 
@@ -296,20 +312,19 @@ def origin_moments(tau: np.ndarray, origins: Origins) -> tuple[np.ndarray, np.nd
     return mean, var, counts.astype(np.int32)
 
 
-def _chunks(origins: Origins, block_of_origin: np.ndarray, chunk_items: int):
-    """(block, first_item, count) runs of whole origins, never crossing a block boundary."""
+def _chunks(origins: Origins, chunk_items: int):
+    """(first_origin, end_origin) runs of whole, non-empty origins of at most ``chunk_items`` items
+    (one origin alone when it is larger)."""
     offsets = origins.offsets
     n_t0 = origins.n_t0
     k = 0
     while k < n_t0:
-        b = block_of_origin[k]
         start = k
         k += 1
-        while k < n_t0 and block_of_origin[k] == b and offsets[k + 1] - offsets[start] <= chunk_items:
+        while k < n_t0 and offsets[k + 1] - offsets[start] <= chunk_items:
             k += 1
-        first, last = int(offsets[start]), int(offsets[k])
-        if last > first:
-            yield int(b), first, last - first
+        if offsets[k] > offsets[start]:
+            yield start, k
 
 
 def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origins: Origins,
@@ -322,13 +337,14 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     ``tau`` [n_items, nr], ``ncross`` [n_items], ``tau_bar`` [n_t0, nr] (the per-origin mean of
     the uncensored values, as :func:`origin_moments` gives it), ``l_values`` [nl],
     ``block_of_origin`` [n_t0] int in [0, n_blocks).  ``box``: "clip" or "shift" (module
-    docstring); "shift" needs ``region``.  ``histograms=False`` skips them (``hist`` all 0),
+    docstring); "shift" needs ``region``.  ``histograms=False`` skips them (``hist`` all 0 on
+    placeholder ``edges``),
     ``null_expectation=False`` the null's expected numerators (all 0).
     ``progress(fraction)`` after each chunk.
     """
     l_half, own = _l_half(l_values)
     nr, nl = tau.shape[1], l_half.size
-    lo, hi = deviation_range(tau, tau_bar, origins)
+    lo, hi = deviation_range(tau, tau_bar, origins) if histograms else (0.0, 1.0)
     width = (hi - lo) / nbins
     edges = lo + width * np.arange(nbins + 1)
     edges[-1] = hi
@@ -337,30 +353,36 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     den = np.zeros((n_blocks, nr))
     hist = np.zeros((nr, nl, nbins), np.int64)
     chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
-    out = np.empty((chunk_cap, nl, nr))
-    cnt = np.empty((chunk_cap, nl, nr + 1), np.int32)
+    out = np.empty((nl, chunk_cap, nr))
+    cnt = np.empty((nl, chunk_cap, nr + 1), np.int32)
     run = np.empty((chunk_cap, 2, nr))
     args = _common_args(tau, ncross, origins, l_half, region)
     values_kernel, deviations_kernel = _kernels(_shift(box, region))
     ncross = np.ascontiguousarray(ncross, dtype=np.int32)
     tau_bar = np.ascontiguousarray(tau_bar)
-    _, tau_var, n_unc = origin_moments(tau, origins)
+    if null_expectation:
+        _, tau_var, n_unc = origin_moments(tau, origins)
+    else:
+        tau_var, n_unc = np.zeros((origins.n_t0, nr)), np.zeros((origins.n_t0, nr), np.int32)
+    block_of_origin = np.asarray(block_of_origin)
     done = 0
-    for block, first, count in _chunks(origins, block_of_origin, chunk_cap):
+    for o0, o1 in _chunks(origins, chunk_cap):
+        first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
         values_kernel(*args, own, first, count, 0, out, cnt, run)
-        dev2 = np.zeros((nr, nl))
-        null2 = np.zeros((nr, nl))
-        deviations_kernel(out, cnt, ncross, origins.origin, tau_bar, tau_var, n_unc, first, count, dev2, null2,
-                          hist, lo, width, int(histograms),
-                          int(null_expectation))
-        num[block] += dev2
-        null[block] += null2
-        if own < 0:
-            dev = tau[first:first + count] - tau_bar[origins.origin[first:first + count]]
-            den[block] += np.where(np.isfinite(dev), dev * dev, 0.0).sum(axis=0)
+        dev2 = np.empty((o1 - o0, nl, nr))
+        null2 = np.empty((o1 - o0, nl, nr))
+        deviations_kernel(out, cnt, ncross, origins.offsets, tau_bar, tau_var, n_unc, o0, first, dev2, null2,
+                          hist, lo, width, int(histograms), int(null_expectation))
+        blocks = block_of_origin[o0:o1]
+        np.add.at(num, blocks, dev2.transpose(0, 2, 1))  # in origin order: whatever the threads and chunk_items
+        np.add.at(null, blocks, null2.transpose(0, 2, 1))
         done += count
         if progress is not None:
             progress(done / max(origins.n_items, 1))
+    if own < 0:
+        dev = tau - tau_bar[origins.origin]
+        per_origin = segment_sum(np.where(np.isfinite(dev), dev * dev, 0.0), origins.offsets)
+        np.add.at(den, block_of_origin, per_origin)
     if own >= 0:
         den = num[:, :, own].copy()
     return CoarseSums(numerator=num, denominator=den, null_numerator=null, hist=hist, edges=edges)
@@ -376,13 +398,13 @@ def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_value
     first, last = int(origins.offsets[origin_index]), int(origins.offsets[origin_index + 1])
     count = last - first
     nr = tau.shape[1]
-    out = np.empty((max(count, 1), l_half.size, nr))
-    cnt = np.empty((max(count, 1), l_half.size, nr + 1), np.int32)
+    out = np.empty((l_half.size, max(count, 1), nr))
+    cnt = np.empty((l_half.size, max(count, 1), nr + 1), np.int32)
     run = np.empty((max(count, 1), 2, nr))
     if count:
         _kernels(_shift(box, region))[0](*_common_args(tau, ncross, origins, l_half, region), own, first, count, 1,
                                          out, cnt, run)
-    values = out[:count][:, inverse, :]  # sorted order
+    values = out[:, :count].transpose(1, 0, 2)[:, inverse, :]  # sorted order
     result = np.empty_like(values)
     result[:, order, :] = values
     return result.transpose(0, 2, 1).copy()
@@ -398,11 +420,13 @@ def _shift(box: str, region) -> bool:
 
 def _common_args(tau, ncross, origins: Origins, l_half, region):
     inv_step = 1.0 / (l_half[1] - l_half[0]) if l_half.size > 1 else 0.0
-    by_y = np.lexsort((origins.position[:, 1], origins.origin)).astype(np.int32)  # y order within each origin
+    by_y = np.lexsort((origins.position[:, 1], origins.origin))  # y order within each origin
+    x_sorted = np.ascontiguousarray(origins.position[by_y, 0])
     y_sorted = np.ascontiguousarray(origins.position[by_y, 1])
+    ncross = np.ascontiguousarray(ncross, dtype=np.int32)
     bounds = np.asarray((0.0, 0.0, 0.0, 0.0) if region is None else region, dtype=np.float64)
-    return (origins.position, np.ascontiguousarray(tau), np.ascontiguousarray(ncross, dtype=np.int32),
-            origins.origin, origins.offsets, by_y, y_sorted, l_half, inv_step, bounds)
+    return (origins.position, np.ascontiguousarray(tau), ncross, origins.origin, origins.offsets, x_sorted, y_sorted,
+            ncross[by_y], np.ascontiguousarray(tau[by_y]), l_half, inv_step, bounds)
 
 
 # ------------------------------------------------------------------------ xi, r_c, xi*
