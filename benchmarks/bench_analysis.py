@@ -199,6 +199,7 @@ def main(argv=None) -> int:
     ap.add_argument("--msd-only", action="store_true",
                     help="run only step 3 and replace the msd_vs_freud section of --output, keeping the rest")
     ap.add_argument("--msd-child", metavar="RUN", help=argparse.SUPPRESS)
+    ap.add_argument("--note", default="", help="what else ran on the machine meanwhile (stored with the machine)")
     args = ap.parse_args(argv)
     if args.child:
         print(json.dumps(child(*args.child, args.threads)))
@@ -228,7 +229,7 @@ def main(argv=None) -> int:
                                         capture_output=True, text=True).stdout.strip().splitlines()[-1])
         size = os.path.getsize(run_path)
     machine = {"platform": platform.platform(), "processor": _cpu_model(), "cpu_count": os.cpu_count(),
-               "threads": args.threads, "load_average": os.getloadavg()}
+               "threads": args.threads, "load_average": os.getloadavg(), "note": args.note}
     versions = {"python": platform.python_version(), "hopperhet": hopperhet.__version__,
                 "numpy": np.__version__, "h5py": h5py.__version__, "taichi": _taichi_version()}
     if args.msd_only:  # this section alone, with its own record, machine and versions
