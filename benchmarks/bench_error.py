@@ -128,8 +128,9 @@ def scene_overrides(p: dict) -> list[str]:
     out = [f"particles.n={p['n']}", *p["scene"]]
     if p.get("vf") is not None:
         from hopperhet.calibration import opening_for_vf
+        from hopperhet.config import SimulationConfig
 
-        out.append(f"hopper.opening={opening_for_vf(p['vf'])!r}")
+        out.append(f"hopper.opening={opening_for_vf(p['vf'], config=SimulationConfig().with_overrides(out))!r}")
     return out
 
 

@@ -103,11 +103,12 @@ def _build_config(config_path, scene, assignments, vf, seed):
         extra.insert(0, f'scene="{scene}"')
     if seed is not None:
         extra.append(f"run.seed={seed}")
-    if vf is not None:
+    cfg = cfg.with_overrides(extra) if extra else cfg
+    if vf is not None:  # the table of the configured geometry (after every --set)
         from hopperhet.calibration import opening_for_vf
 
-        extra.append(f"hopper.opening={opening_for_vf(vf)!r}")
-    return cfg.with_overrides(extra) if extra else cfg
+        cfg = cfg.with_overrides([f"hopper.opening={opening_for_vf(vf, config=cfg)!r}"])
+    return cfg
 
 
 class _ProgressBar:

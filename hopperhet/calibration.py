@@ -11,12 +11,15 @@ the model and ships the table in ``hopperhet/data/calibration.json``.  This modu
   (:func:`predict_opening`);
 * drives a calibration (:func:`calibrate`: runs at the given openings, then at the
   predicted opening of each target, refined ``refine`` times), writes the table and plot;
-* reads the shipped table (:func:`load_table`) and interpolates it (:func:`opening_for_vf`).
+* reads the shipped table of a geometry (:func:`load_table`: one file per geometry,
+  ``hopperhet/data/calibration*.json``, matched on :data:`GEOMETRY_KEYS`) and interpolates
+  it (:func:`opening_for_vf`).
 """
 from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -32,27 +35,65 @@ TABLE_FIELDS = ("opening", "v_f", "v_f_err", "seed", "total_time", "discard_time
 
 
 # --------------------------------------------------------------------------- the table
-def load_table(path=None) -> dict:
-    """The calibration table: the shipped one, or the JSON file ``path``."""
+#: What a table's ``made_with`` must share with a configuration to give its openings: every
+#: hopper parameter that sets the flow for a given opening.  The number of disks is not one
+#: (Beverloo: the discharge does not depend on the fill height once the pile is a few widths
+#: tall), but a table used at another N says so in a warning.
+GEOMETRY_KEYS = ("width", "funnel_angle", "p_reflect", "insert_height", "keep_exit_velocity")
+
+
+def geometry_of(config: SimulationConfig) -> dict:
+    """The :data:`GEOMETRY_KEYS` values of ``config``."""
+    h = config.hopper
+    return {"width": h.width, "funnel_angle": h.funnel_angle, "p_reflect": h.p_reflect,
+            "insert_height": h.insert_height, "keep_exit_velocity": h.keep_exit_velocity}
+
+
+def shipped_tables() -> list[dict]:
+    """Every shipped table (``hopperhet/data/calibration*.json``), the default geometry's first."""
+    data = resources.files("hopperhet").joinpath("data")
+    names = sorted((f.name for f in data.iterdir() if f.name.startswith("calibration") and f.name.endswith(".json")),
+                   key=lambda n: (n != "calibration.json", n))
+    return [json.loads(data.joinpath(n).read_text()) for n in names]
+
+
+def load_table(path=None, config: SimulationConfig | None = None) -> dict:
+    """The calibration table: the JSON file ``path``, else the shipped one made for the
+    geometry of ``config`` (:data:`GEOMETRY_KEYS`; the default configuration when None),
+    else an empty table."""
     if path is not None:
         return json.loads(Path(path).read_text())
-    try:
-        text = resources.files("hopperhet").joinpath("data/calibration.json").read_text()
-    except FileNotFoundError:
-        return {"entries": []}
-    return json.loads(text)
+    want = geometry_of(config or SimulationConfig())
+    for table in shipped_tables():
+        made = table.get("made_with", {})
+        if all(k in made and made[k] == v for k, v in want.items()):
+            return table
+    return {"entries": [], "geometry": want}
 
 
-def opening_for_vf(vf: float, table: dict | None = None) -> float:
+def opening_for_vf(vf: float, table: dict | None = None, *, config: SimulationConfig | None = None) -> float:
     """Opening D giving flow velocity ``vf``, by linear interpolation in v_f between the
-    table's entries (the shipped table unless ``table`` is given).
+    table's entries (the shipped table of ``config``'s geometry unless ``table`` is given).
 
     Entries at the same opening (several seeds) are averaged first.  Raises ConfigError
-    (parameter ``--vf``) outside the calibrated range or without a table.
+    (parameter ``--vf``) outside the calibrated range or without a table for the geometry.
     """
-    entries = (load_table() if table is None else table).get("entries", [])
+    if table is None:
+        table = load_table(config=config)
+        made_n = table.get("made_with", {}).get("n")
+        n = (config or SimulationConfig()).particles.n
+        if made_n is not None and made_n != n:
+            warnings.warn(f"--vf: the calibration table of this geometry was made with N = {made_n}, this run has "
+                          f"N = {n}; measure v_f in the run", RuntimeWarning, stacklevel=2)
+    entries = table.get("entries", [])
     points = _mean_by_opening(entries)
     if len(points) < 2:
+        if "geometry" in table:
+            shipped = "; ".join(", ".join(f"{k} = {t['made_with'].get(k)}" for k in GEOMETRY_KEYS)
+                                for t in shipped_tables())
+            raise ConfigError("--vf", vf, "a geometry with a shipped calibration table (" + shipped + "); this one ("
+                              + ", ".join(f"{k} = {v}" for k, v in table["geometry"].items())
+                              + ") has no table: set hopper.opening instead, or make one with hopperhet calibrate")
         raise ConfigError("--vf", vf, "a value covered by the calibration table (no table is shipped yet: "
                                       "set hopper.opening instead)")
     if isinstance(vf, bool) or not isinstance(vf, (int, float)) or not math.isfinite(vf):
@@ -400,7 +441,6 @@ def write_table(path, result: CalibrationResult, *, base: SimulationConfig, seed
     the predicted opening for each target, and how the runs were made."""
     flowing = sorted((p for p in result.points if p.v_f > 0), key=lambda p: (p.v_f, p.opening))
     clogged = [p.entry() | {"clogged": p.extra.get("clogged")} for p in result.points if not p.v_f > 0]
-    h = base.hopper
     table = {
         "description": "hopper opening D against the measured flow velocity v_f = |mean v_y| in the analysis "
                        "region and the discharge rate Q (disks leaving per time unit), each over the steady "
@@ -408,8 +448,7 @@ def write_table(path, result: CalibrationResult, *, base: SimulationConfig, seed
         "note": note or "",
         "made_with": {"total_time": sorted({p.total_time for p in result.points}),
                       "discard_time": sorted({p.discard_time for p in result.points}), "seeds": [int(s) for s in seeds],
-                      "n": base.particles.n, "width": h.width, "funnel_angle": h.funnel_angle,
-                      "p_reflect": h.p_reflect, "mu": base.collisions.mu, "mu_wall": base.collisions.mu_wall,
+                      "n": base.particles.n, **geometry_of(base), "mu": base.collisions.mu, "mu_wall": base.collisions.mu_wall,
                       "v_cut": base.collisions.v_cut, "dt_snap": base.run.dt_snap},
         "entries": [_clean(p.entry() | {"region": p.extra.get("region"), "region_source": p.extra.get("region_source"),
                                         "steady_onset": p.extra.get("steady_onset")}) for p in flowing],

@@ -86,8 +86,8 @@ def plan_sweep(base: SimulationConfig, outdir, *, vf: Sequence[float] | None = N
                seeds: Sequence[int] = PAPER_SEEDS, grid: Mapping[str, Sequence] | None = None) -> SweepPlan:
     """Every combination of the swept values applied to ``base``, in the order vf, grid, seed.
 
-    ``vf`` sets ``hopper.opening`` through :func:`hopperhet.calibration.opening_for_vf` (which
-    raises ConfigError while no calibration table is shipped); ``grid`` maps a parameter key
+    ``vf`` sets ``hopper.opening`` through :func:`hopperhet.calibration.opening_for_vf` from the
+    table of ``base``'s geometry (ConfigError when none is shipped for it); ``grid`` maps a parameter key
     (as in ``--set``: ``hopper.opening``, ``collisions.mu``) to its values.  A run is named
     after its values, e.g. ``vf0.45_seed1`` or ``D8_mu0.9_seed2`` (D: the opening).
     Raises ConfigError, naming the option or parameter, for an empty or repeated list, a
@@ -107,9 +107,13 @@ def plan_sweep(base: SimulationConfig, outdir, *, vf: Sequence[float] | None = N
             raise ConfigError("--vf", vf, f"a hopper scene (scene = {base.scene!r} has no opening)")
         if any(k in grid for k in _OPENING_KEYS):
             raise ConfigError("--vf", vf, "either --vf or a list of hopper.opening values, not both")
-        from hopperhet.calibration import opening_for_vf
+        from hopperhet.calibration import GEOMETRY_KEYS, opening_for_vf
 
-        openings = {v: opening_for_vf(v) for v in vf}
+        swept = [k for k in grid if k.rsplit(".", 1)[-1] in GEOMETRY_KEYS]
+        if swept:
+            raise ConfigError("--vf", vf, f"either --vf or a sweep of {', '.join(swept)}, not both (the calibration "
+                                          "table is per geometry: sweep hopper.opening instead)")
+        openings = {v: opening_for_vf(v, config=base) for v in vf}
         axes.insert(0, ("vf", vf, lambda v: [f"hopper.opening={openings[v]!r}"]))
     seeds = _distinct("--seeds", list(seeds))
     for s in seeds:

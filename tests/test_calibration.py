@@ -86,6 +86,36 @@ def test_shipped_table_covers_the_paper_velocities():
         cal.opening_for_vf(max(v) * 1.5)
 
 
+def test_each_shipped_table_is_found_by_its_geometry_and_no_other():
+    from hopperhet.config import SimulationConfig
+
+    tables = cal.shipped_tables()
+    assert len(tables) >= 1
+    keys = [tuple(t["made_with"][k] for k in cal.GEOMETRY_KEYS) for t in tables]
+    assert len(set(keys)) == len(keys)  # one table per geometry
+    for t in tables:
+        cfg = SimulationConfig().with_overrides([f"hopper.{k}={str(t['made_with'][k]).lower()}"
+                                                 for k in cal.GEOMETRY_KEYS])
+        assert cal.load_table(config=cfg) == t
+        d = cal.opening_for_vf(1.13, config=cfg)
+        assert d == cal.opening_for_vf(1.13, t) and 0 < d < cfg.hopper.width
+    other = SimulationConfig().with_overrides(["hopper.width=31.5"])
+    with pytest.raises(ConfigError, match="width = 31.5") as info:
+        cal.opening_for_vf(1.13, config=other)
+    assert info.value.parameter == "--vf" and "hopper.opening" in str(info.value)
+    with pytest.warns(RuntimeWarning, match="N = 1000"):  # the table used at another N says so
+        cal.opening_for_vf(1.13, config=SimulationConfig().with_overrides(["particles.n=400"]))
+
+
+def test_sweep_refuses_vf_with_a_swept_geometry(tmp_path):
+    from hopperhet import sweep as sw
+    from hopperhet.config import SimulationConfig
+
+    with pytest.raises(ConfigError, match="hopper.width") as info:
+        sw.plan_sweep(SimulationConfig(), tmp_path, vf=[1.13], grid={"hopper.width": [20.0, 25.0]})
+    assert info.value.parameter == "--vf"
+
+
 def test_predict_opening_inverts_a_planted_law():
     pts = [cal.CalibrationPoint(D, float(cal.beverloo(D, 0.05, 1.5, D_MEAN)), 0.01, 1, 150.0, 50.0, 1000, 1.0, 0.1)
            for D in (6.0, 9.0, 12.0, 15.0)]

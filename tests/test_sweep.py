@@ -47,7 +47,7 @@ def stat(path):
 
 # --------------------------------------------------------------------------- the plan
 def test_plan_names_and_configs_from_vf_grid_and_seeds(tmp_path, monkeypatch):
-    monkeypatch.setattr("hopperhet.calibration.opening_for_vf", lambda vf: 4.0 + vf)
+    monkeypatch.setattr("hopperhet.calibration.opening_for_vf", lambda vf, config=None: 4.0 + vf)
     base = SimulationConfig().with_overrides(["particles.n=100"])
     plan = sw.plan_sweep(base, tmp_path, vf=[0.45, 2.05], seeds=[1, 2], grid={"collisions.mu": [0.8, 0.9]})
     assert [r.name for r in plan.runs] == [f"vf{v}_mu{m}_seed{s}" for v in (0.45, 2.05) for m in (0.8, 0.9)
