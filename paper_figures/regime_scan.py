@@ -45,6 +45,9 @@ CRITERIA = {
     "min_margin_to_surface_and_funnel_d": 5.0,
     "units": "d = d_s = 1 (the smaller diameter); the analysis' margin checks use its own d",
     "ranking": "meets all criteria first, then by region area (width x height)",
+    "choice": "the default geometry is the one with the largest fraction of its analysed runs (every seed, "
+              "every v_f, at the calibrated openings) that meet all criteria, then the most v_f values "
+              "covered, then the largest smallest region area over those runs (fixed before the W = 22 runs)",
     "caging": "an outcome (MSD slopes), not a criterion",
 }
 WIDTHS = (12.0, 15.0, 20.0, 25.0)
@@ -127,6 +130,7 @@ class Record:
 
     def save(self) -> None:
         self.data["configurations"] = summarise(self.data["runs"])
+        self.data["robustness"] = robustness(self)
         tmp = self.path.with_suffix(".tmp")
         tmp.write_text(json.dumps(to_jsonable(self.data), indent=1))
         tmp.replace(self.path)
@@ -465,9 +469,9 @@ def run_and_measure(scene: Scene, opening: float, protocol: Protocol, runs: Path
 
 def repeat_scenes(record: Record, top: int, keys: list[str]) -> list[tuple[Scene, float]]:
     """(scene, calibrated opening) of the ``top`` best configurations at the target v_f, plus ``keys``."""
-    rows = [r for r in record.data.get("configurations", [])
-            if r.get("opening") is not None and r["scene"]["target_vf"] == TARGET_VF]
-    chosen = rows[:top] + [r for r in rows[top:] if r["scene_key"] in keys]
+    rows = [r for r in record.data.get("configurations", []) if r.get("opening") is not None]
+    target = [r for r in rows if r["scene"]["target_vf"] == TARGET_VF]
+    chosen = target[:top] + [r for r in rows if r["scene_key"] in keys and r not in target[:top]]
     return [(Scene(**r["scene"]), r["opening"]) for r in chosen]
 
 
@@ -544,6 +548,43 @@ def scan_scene(scene: Scene, record: Record, protocol: Protocol, runs: Path, sto
         record.add({**best, "role": "calibrated"})
         print(f"  calibrated: D = {best['opening']:.3f}, v_f = {best['v_f_sim']:.3f}", flush=True)
     return best
+
+
+def robustness(record: Record) -> list[dict]:
+    """One row per geometry (W, angle, re-insertion rule): its analysed runs at calibrated openings
+    (every seed, every v_f), the fraction meeting all criteria and the smallest region area, ranked
+    by ``CRITERIA["choice"]``."""
+    calibrated = {(r["scene_key"], r["opening"]) for r in record.data["runs"] if r.get("role") == "calibrated"}
+    rows: dict[str, dict] = {}
+    for r in record.data["runs"]:
+        if (r["scene_key"], r["opening"]) not in calibrated or "region_width" not in r:
+            continue
+        s = r["scene"]
+        geo = Scene(s["width"], s["angle"], TARGET_VF, s["insert_height"], s["keep_exit_velocity"], s["n"]).key
+        geo = geo.rsplit("_vf", 1)[0]
+        row = rows.setdefault(geo, {"geometry": geo, "runs": []})
+        row["runs"].append({"target_vf": s["target_vf"], "seed": r["seed"], "opening": r["opening"],
+                            "v_f_sim": r.get("v_f_sim"), "region_width": r["region_width"],
+                            "region_height": r["region_height"], "meets_all": bool(r["criteria"].get("all")),
+                            "failed": r["criteria"].get("failed")})
+    for row in rows.values():
+        runs = row["runs"]
+        row["n_runs"] = len(runs)
+        row["n_meeting"] = sum(x["meets_all"] for x in runs)
+        row["fraction_meeting"] = row["n_meeting"] / len(runs)
+        row["v_f_covered"] = sorted({x["target_vf"] for x in runs})
+        row["min_region_area"] = min(x["region_width"] * x["region_height"] for x in runs)
+    rank = lambda r: (-r["fraction_meeting"], -len(r["v_f_covered"]), -r["min_region_area"])  # noqa: E731
+    return sorted(rows.values(), key=rank)
+
+
+def parse_scene(text: str) -> list[Scene]:
+    """``W:angle`` (both v_f of the scan) or ``W:angle:v_f``."""
+    parts = [float(v) for v in text.split(":")]
+    if len(parts) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"--scene {text!r}: expected W:angle or W:angle:v_f")
+    vfs = parts[2:] or [TARGET_VF, SLOW_VF]
+    return [Scene(parts[0], parts[1], target_vf=v) for v in vfs]
 
 
 def grid() -> list[Scene]:
@@ -653,6 +694,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--figure-only", action="store_true", help="redraw the figure from the record")
     p.add_argument("--reanalyse", action="store_true",
                    help="only re-analyse the recorded runs whose analysis code differs from the tree's")
+    p.add_argument("--scene", action="append", default=[], type=parse_scene,
+                   help="a further geometry to calibrate and analyse after the grid: W:angle (v_f 1.13 and 0.45) "
+                        "or W:angle:v_f (repeatable)")
     p.add_argument("--repeat-seed", type=int, default=None,
                    help="after the scan, re-run the best configurations with this seed at their opening")
     p.add_argument("--repeat-top", type=int, default=2,
@@ -684,6 +728,9 @@ def main(argv=None) -> int:
     elif not args.figure_only:
         stop_at = stop_time(args.stop_at)
         for scene in grid():
+            scan_scene(scene, record, protocol, args.runs, stop_at)
+            figure(record, args.out / "regime_scan.png")
+        for scene in [s for group in args.scene for s in group]:
             scan_scene(scene, record, protocol, args.runs, stop_at)
             figure(record, args.out / "regime_scan.png")
         ranked = ranked_grid_scenes(record)
