@@ -5,6 +5,8 @@ function, so ``hopperhet --help`` answers without importing them.
 """
 from __future__ import annotations
 
+import os
+
 import typer
 
 app = typer.Typer(
@@ -31,5 +33,6 @@ _register()
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point (without Taichi's start-up banner: run files record its version)."""
+    os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
     app()

@@ -99,10 +99,12 @@ def _load(path: Path):
     """load_results, or exit 1 with a message naming the file."""
     from hopperhet.analysis import load_results
 
+    from hopperhet.io.h5md import FileError
+
     try:
         return load_results(path)
-    except FileNotFoundError:
-        typer.echo(f"Error: {path}: no such file", err=True)
+    except FileError as exc:
+        typer.echo(f"Error: {exc}", err=True)
     except (OSError, KeyError, ValueError) as exc:
         typer.echo(f"Error: {path} is not a hopperhet results file (made by `hopperhet analyze`): {exc}", err=True)
     raise typer.Exit(1)

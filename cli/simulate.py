@@ -58,6 +58,7 @@ def simulate(
             raise typer.Exit(2)
 
     from hopperhet.engine.engine import EngineError
+    from hopperhet.io.h5md import FileError
     from hopperhet.simulation import ClogError, resume_simulation, run_simulation
 
     with _ProgressBar(disabled=quiet) as bar:
@@ -76,6 +77,10 @@ def simulate(
             bar.stop()
             err(f"Error: {exc}")
             raise typer.Exit(2) from None
+        except FileError as exc:
+            bar.stop()
+            err(f"Error: {exc}")
+            raise typer.Exit(1) from None
         except EngineError as exc:
             bar.stop()
             err(f"Error: {exc}\nDisks involved: {exc.dump}\nThe run file holds every snapshot before the fault.")

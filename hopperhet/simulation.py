@@ -429,11 +429,15 @@ def run_simulation(config: SimulationConfig, output, *, overwrite: bool = False,
 
 
 def read_config(path) -> SimulationConfig:
-    """The configuration stored in a run file."""
-    import h5py
+    """The configuration stored in a run file (:class:`hopperhet.io.h5md.FileError`, one line,
+    when the file cannot be read or holds none)."""
+    from hopperhet.io.h5md import FileError, open_hdf5
 
-    with h5py.File(path, "r") as h5:
-        text = h5["parameters"].attrs["config_toml"]
+    with open_hdf5(path, what="a hopperhet run file") as h5:
+        text = h5["parameters"].attrs.get("config_toml") if "parameters" in h5 else None
+        if text is None:
+            kind = "an analysis results file" if "summary_json" in h5.attrs else "no /parameters config_toml"
+            raise FileError(f"{path}: not a hopperhet run file ({kind})")
     return SimulationConfig.from_toml(text if isinstance(text, str) else text.decode())
 
 
@@ -478,12 +482,10 @@ def stored_state(path) -> tuple[SimulationConfig, int | None]:
     """A run file's configuration and the synchronisation index k of its current checkpoint
     (None: no checkpoint).  Reads the file only, so its modification time stays and it may be
     read-only."""
-    import h5py
-
-    from hopperhet.io.h5md import CheckpointError, TrajectoryFile
+    from hopperhet.io.h5md import CheckpointError, TrajectoryFile, open_hdf5
 
     config = read_config(path)
-    with h5py.File(path, "r") as h5:
+    with open_hdf5(path, what="a hopperhet run file") as h5:
         try:
             _, attrs, _ = TrajectoryFile(h5).read_checkpoint()
         except CheckpointError:

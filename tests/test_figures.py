@@ -189,7 +189,7 @@ def test_cli_bad_inputs(result_files, run_file, tmp_path):
     r = invoke(result_files[0], "-o", tmp_path, "--only", "movie")
     assert r.exit_code == 2 and "--movie" in r.output
     r = invoke(run_file[0], "-o", tmp_path / "x", "--only", "fig4")  # a run file, not a results file
-    assert r.exit_code == 1 and "not a hopperhet results file" in r.output
+    assert r.exit_code == 1 and "not a hopperhet analysis results file (a run file" in r.output
     r = invoke(*result_files, "-o", tmp_path / "y", "--movie", run_file[0])  # which results is the movie's?
     assert r.exit_code == 2 and "--movie-results" in r.output
 

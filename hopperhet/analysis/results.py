@@ -263,10 +263,14 @@ def _str(v) -> str:
 
 
 def load_results(path: str | os.PathLike) -> AnalysisResult:
-    """Read an :class:`AnalysisResult` written by :func:`save_results`."""
-    import h5py
+    """Read an :class:`AnalysisResult` written by :func:`save_results`
+    (:class:`hopperhet.io.h5md.FileError`, one line, for a file that is not one)."""
+    from hopperhet.io.h5md import FileError, open_hdf5
 
-    with h5py.File(path, "r") as f:
+    with open_hdf5(path, what="a hopperhet analysis results file") as f:
+        if "summary_json" not in f.attrs:
+            kind = "a run file: analyse it first" if "h5md" in f else "no summary_json attribute"
+            raise FileError(f"{os.fspath(path)}: not a hopperhet analysis results file ({kind})")
         a = lambda key: np.asarray(f[key][()])  # noqa: E731
         summary = json.loads(_str(f.attrs["summary_json"]))
         c, t, g, m = f["coarse"].attrs, f["tau_c"].attrs, f["msd"].attrs, f["maps"]

@@ -228,19 +228,19 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
     OR of ``reinserted`` and ``not present`` over the skipped frames since the previous kept
     one, so a disk that left in between is never followed across the gap.
 
-    Raises :class:`TrajectoryError` for: not an HDF5 file, not H5MD (no /h5md group or
+    Raises :class:`TrajectoryError` for: a missing, truncated or unreadable file, not an HDF5 file, not H5MD (no /h5md group or
     major version other than 1), no position element, no explicit time array (including the
     fixed time-step form), positions that are not 2D, steps of the observables that differ
     from those of the positions, times not increasing.
     """
-    import h5py
+    from hopperhet.io.h5md import FileError, open_hdf5
 
     path = os.fspath(path)
-    if not os.path.exists(path):
-        raise TrajectoryError(f"{path}: no such file")
-    if not h5py.is_hdf5(path):
-        raise TrajectoryError(f"{path}: not an HDF5 file (so not an H5MD file)")
-    with h5py.File(path, "r") as f:
+    try:
+        handle = open_hdf5(path, what="an H5MD file")
+    except FileError as exc:
+        raise TrajectoryError(str(exc)) from None
+    with handle as f:
         if "h5md" not in f:
             raise TrajectoryError(f"{path}: not an H5MD file (no /h5md group)")
         version = f["h5md"].attrs.get("version")

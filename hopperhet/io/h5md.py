@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +58,38 @@ _CHECKPOINT = "/checkpoint"
 
 class CheckpointError(RuntimeError):
     """The run file holds no valid checkpoint to resume from."""
+
+
+class FileError(ValueError):
+    """A file cannot be read as what it should be; the message is one line naming the file."""
+
+
+_TRUNCATED = re.compile(r"truncated file: eof = (\d+).*stored_eof = (\d+)")
+
+
+def open_hdf5(path, mode: str = "r", *, what: str = "an HDF5 file") -> h5py.File:
+    """``h5py.File(path, mode)``, with every failure to open an existing file as one
+    :class:`FileError` line: missing, not HDF5, truncated (how many of its bytes are there),
+    locked or otherwise unreadable.  ``what`` names the expected kind, with its article."""
+    path = os.fspath(path)
+    if mode in ("r", "r+") and not os.path.exists(path):
+        raise FileError(f"{path}: no such file")
+    if mode in ("r", "r+") and os.path.isdir(path):
+        raise FileError(f"{path}: a directory, not {what}")
+    try:
+        return h5py.File(path, mode)
+    except OSError as exc:
+        text = str(exc)
+        cut = _TRUNCATED.search(text)
+        if cut:
+            have, want = int(cut.group(1)), int(cut.group(2))
+            raise FileError(f"{path}: truncated HDF5 file ({have:,} of its {want:,} bytes; an interrupted copy or "
+                            f"download?)") from None
+        if "signature not found" in text:
+            raise FileError(f"{path}: not an HDF5 file (so not {what})") from None
+        if "lock" in text.lower():
+            raise FileError(f"{path}: locked by another process (is a run still writing it?)") from None
+        raise FileError(f"{path}: cannot be opened as {what} ({text.splitlines()[0] if text else exc!r})") from None
 
 
 def is_h5md(path) -> bool:

@@ -1,0 +1,77 @@
+"""A file that cannot be what a command needs gives one line naming the file and the fault,
+and a non-zero exit status, never a traceback (issue 14, item 2)."""
+import shutil
+
+import pytest
+from typer.testing import CliRunner
+
+from hopperhet.analysis import AnalysisSettings, run_analysis, save_results
+from hopperhet.analysis.synthetic import planted_domains, write_h5md
+from hopperhet.cli.app import app
+from hopperhet.io import FileError, open_hdf5
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """A trajectory (H5MD, no hopperhet parameters), a results file, a text file, a truncated copy."""
+    root = tmp_path_factory.mktemp("files")
+    traj = planted_domains(side=8, n_frames=40, seed=3)
+    run = root / "traj.h5"
+    write_h5md(traj, run)
+    results = root / "results.h5"
+    save_results(run_analysis(traj, AnalysisSettings(stride=4, r_grid=(0.1, 0.4, 0.1), null_samples=0), threads=1),
+                 results)
+    text = root / "notes.h5"
+    text.write_text("not HDF5 at all\n")
+    truncated = root / "truncated.h5"
+    data = run.read_bytes()
+    truncated.write_bytes(data[: len(data) // 2])
+    folder = root / "a_folder.h5"
+    folder.mkdir()
+    return {"run": run, "results": results, "text": text, "truncated": truncated, "folder": folder,
+            "missing": root / "missing.h5", "root": root}
+
+
+@pytest.mark.parametrize("kind,message", [("missing", "no such file"), ("text", "not an HDF5 file"),
+                                          ("truncated", "truncated HDF5 file"), ("folder", "a directory")])
+def test_open_hdf5_says_what_is_wrong_in_one_line(files, kind, message):
+    with pytest.raises(FileError) as info:
+        open_hdf5(files[kind], what="a test file")
+    text = str(info.value)
+    assert message in text and str(files[kind]) in text and "\n" not in text
+
+
+def _one_line_error(result, path, fragment):
+    lines = [ln for ln in result.output.splitlines() if ln.strip() and not ln.startswith("[Taichi]")]
+    assert result.exit_code == 1, result.output
+    assert len(lines) == 1 and lines[0].startswith("Error:"), result.output
+    assert str(path) in lines[0] and fragment in lines[0]
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("kind,fragment", [("truncated", "truncated HDF5 file"), ("text", "not an HDF5 file"),
+                                           ("results", "not an H5MD file"), ("missing", "no such file")])
+def test_analyze_refuses_a_bad_input_in_one_line(files, kind, fragment, tmp_path):
+    out = tmp_path / "out.h5"
+    result = CliRunner().invoke(app, ["analyze", str(files[kind]), "-o", str(out)])
+    _one_line_error(result, files[kind], fragment)
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("kind,fragment", [("truncated", "truncated HDF5 file"), ("text", "not an HDF5 file"),
+                                           ("results", "not a hopperhet run file (an analysis results file)"),
+                                           ("run", "not a hopperhet run file")])
+def test_resume_refuses_a_file_that_is_no_run_file_in_one_line(files, kind, fragment, tmp_path):
+    target = tmp_path / files[kind].name
+    shutil.copy(files[kind], target)
+    before = target.read_bytes()
+    result = CliRunner().invoke(app, ["simulate", "--resume", "-o", str(target)])
+    _one_line_error(result, target, fragment)
+    assert target.read_bytes() == before  # nothing already written is lost
+
+
+@pytest.mark.parametrize("kind,fragment", [("run", "not a hopperhet analysis results file (a run file"),
+                                           ("truncated", "truncated HDF5 file"), ("text", "not an HDF5 file")])
+def test_figures_refuse_a_file_that_is_no_results_file_in_one_line(files, kind, fragment, tmp_path):
+    result = CliRunner().invoke(app, ["figures", str(files[kind]), "-o", str(tmp_path / "figs")])
+    _one_line_error(result, files[kind], fragment)
