@@ -465,9 +465,24 @@ def _no_match(paper_vf: float) -> str:
     return f"no hopperhet v_f within {VF_MATCH:.0%} of {paper_vf:g}"
 
 
-def comparison_rows(groups: Sequence[Group]) -> list[Row]:
-    """The table: every statement of :data:`CLAIMS` beside hopperhet's value and a verdict."""
+#: The label of the paper's estimator in the table: from its own analysis (run_chain's
+#: results_paper/: followed only in A, clipped boxes) or, without one, the default analysis.
+PAPER_ESTIMATOR_LABELS = {True: "paper's estimator (followed only in A, clipped boxes, argmax ξ)",
+                          False: "paper's rule (argmax ξ)"}
+
+
+def comparison_rows(groups: Sequence[Group], paper_groups: Sequence[Group] | None = None) -> list[Row]:
+    """The table: every statement of :data:`CLAIMS` beside hopperhet's value and a verdict.
+
+    ``paper_groups``: the same runs analysed with the paper's estimator (``--follow paper
+    --box clip``); its argmax-of-xi r_c and xi* then fill the paper's-rule rows, else those
+    rows take the argmax of the default analysis' xi."""
     rows: list[Row] = []
+    own = paper_groups is not None
+    rule = PAPER_ESTIMATOR_LABELS[own]
+
+    def paper_of(g: Group) -> Group | None:
+        return g if not own else (group_at(paper_groups, g.paper_vf) if g.paper_vf is not None else None)
     both = "[value - 2σ, value + 2σ] overlaps the paper's interval"
     known = [g for g in groups if math.isfinite(g.v_f.value)]
 
@@ -484,9 +499,13 @@ def comparison_rows(groups: Sequence[Group]) -> list[Row]:
         else:
             rows.append(Row("r_c", _where(g), key, paper, f"not measured ({g.unmeasured()})",
                             "r_c counts only where r_c_valid", NOT_COMPARABLE))
-        raw = g.quantity("r_c_raw", "r_c_raw_err")
-        rows.append(Row("r_c, paper's rule (argmax ξ)", _where(g), key, paper, raw.text(), both,
-                        interval_verdict(raw, lo, hi)))
+        pg = paper_of(g)
+        if pg is None:
+            rows.append(Row(f"r_c, {rule}", _where(g), key, paper, "no run analysed with it at this v_f", both,
+                            NOT_COMPARABLE))
+        else:
+            raw = pg.quantity("r_c_raw", "r_c_raw_err")
+            rows.append(Row(f"r_c, {rule}", _where(pg), key, paper, raw.text(), both, interval_verdict(raw, lo, hi)))
     g = group_at(groups, 2.05)
     rows.append(Row("r_c", _where(g) if g else "2.05", "rc_205",
                     "no number (Fig. 4 inset only)",
@@ -495,9 +514,11 @@ def comparison_rows(groups: Sequence[Group]) -> list[Row]:
 
     # "xi(r) has one clear peak": the paper's raw xi, then the excess over the null
     for g in groups:
-        inside = [bool(r.result.xi_peak_interior) for r in g.runs]
-        where = ", ".join(f"{r.result.r_c_raw_grid:g}" for r in g.runs)
-        rows.append(Row("ξ(r) has a peak", _where(g), "xi_peak", "one clear peak",
+        pg = paper_of(g) or g
+        inside = [bool(r.result.xi_peak_interior) for r in pg.runs]
+        where = ", ".join(f"{r.result.r_c_raw_grid:g}" for r in pg.runs)
+        rows.append(Row("ξ(r) has a peak" + (f", {rule}" if own and pg is not g else ""), _where(pg), "xi_peak",
+                        "one clear peak",
                         f"{sum(inside)} of {len(inside)} seeds with the maximum of ξ inside the r grid "
                         f"(grid argmax r = {where})",
                         "every seed's maximum of ξ(r) lies strictly inside the r grid",
@@ -533,7 +554,8 @@ def comparison_rows(groups: Sequence[Group]) -> list[Row]:
         inside = _in_paper_range(g)
         if not g.measured:
             rows.append(Row("ξ*", _where(g), "xi_star", "~5-6 d at every v_f: [5, 6]",
-                            f"not measured; the paper's rule gives {g.quantity('xi_star_raw', 'xi_star_raw_err').text()}",
+                            f"not measured; the {rule} gives "
+                            f"{(paper_of(g) or g).quantity('xi_star_raw', 'xi_star_raw_err').text()}",
                             "ξ* counts only where r_c_valid", NOT_COMPARABLE))
             continue
         value = g.peak_quantity("xi_star", "xi_star_err")
@@ -708,12 +730,12 @@ def _figure_links(figures: Path, report_path: Path) -> list[str]:
 
 
 def render(runs: Sequence[Run], *, command: str, output: Path, figures: Path | None = None,
-           smoke_test: bool = False, invoked_by: str | None = None) -> str:
-    """The report's Markdown text."""
+           smoke_test: bool = False, invoked_by: str | None = None, paper_runs: Sequence[Run] | None = None) -> str:
+    """The report's Markdown text (``paper_runs``: the same runs analysed with the paper's estimator)."""
     import hopperhet
 
     groups = make_groups(runs)
-    rows = comparison_rows(groups)
+    rows = comparison_rows(groups, make_groups(paper_runs) if paper_runs else None)
     paper_scale, diffs = scale_lines(runs, groups)
     out = ["# hopperhet against Ferguson & Chakraborty: the report", ""]
     out += [f"Made by `{command}`" + (f", called by `{invoked_by}`" if invoked_by else "")
@@ -746,6 +768,10 @@ def render(runs: Sequence[Run], *, command: str, output: Path, figures: Path | N
         f"- run files checked against the results' SHA-256: {_uniform([r.checksum for r in runs])}",
         "",
     ]
+    if paper_runs:
+        out += [f"- the paper's estimator: {len(paper_runs)} results file(s) of the same runs analysed with "
+                "`--follow paper --box clip` (a disk followed only while in A, boxes clipped to A), whose argmax of "
+                "ξ gives the rows marked \"paper's estimator\"; every other row is the default (corrected) analysis", ""]
     notes = [f"{r.results_path.name}: {n}" for r in runs for n in r.notes]
     if notes:
         out += ["Notes:", ""] + [f"- {n}" for n in notes] + [""]
@@ -824,6 +850,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--invoked-by", default=None, metavar="TEXT", help="the command that called this one "
                                                                            "(written beside it)")
     parser.add_argument("--no-verify", action="store_true", help="do not check the run files' SHA-256")
+    parser.add_argument("--paper-estimator", nargs="+", default=None, metavar="RESULTS",
+                        help="the same runs analysed with the paper's estimator (hopperhet analyze --follow paper "
+                             "--box clip), files or folders: their argmax-of-xi r_c and xi* fill the paper's-rule rows")
     args = parser.parse_args(argv)
 
     paths = result_paths(args.results)
@@ -832,18 +861,26 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     from hopperhet.analysis import load_results
 
-    runs = []
-    for p in paths:
-        try:
-            result = load_results(p)
-        except Exception as exc:
-            print(f"error: {p}: not a readable results file ({type(exc).__name__}: {exc})", file=sys.stderr)
-            return 1
-        runs.append(describe_run(p, result, verify=not args.no_verify))
+    def read(files):
+        out = []
+        for p in files:
+            try:
+                result = load_results(p)
+            except Exception as exc:
+                print(f"error: {p}: not a readable results file ({type(exc).__name__}: {exc})", file=sys.stderr)
+                return None
+            out.append(describe_run(p, result, verify=not args.no_verify))
+        return out
+
+    runs = read(paths)
+    paper_paths = result_paths(args.paper_estimator) if args.paper_estimator else []
+    paper_runs = read(paper_paths) if paper_paths else []
+    if runs is None or paper_runs is None:
+        return 1
     script = os.path.relpath(__file__)
     command = shlex.join(["python", script if not script.startswith("..") else os.path.abspath(__file__), *argv])
     text = render(runs, command=command, output=args.output, figures=args.figures, smoke_test=args.smoke_test,
-                  invoked_by=args.invoked_by)
+                  invoked_by=args.invoked_by, paper_runs=paper_runs or None)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.output.with_name(f".{args.output.name}.{os.getpid()}.tmp")
     tmp.write_text(text, encoding="utf-8")

@@ -10,11 +10,15 @@ Steps (each a ``hopperhet`` command run with subprocess; ``--dry-run`` only prin
    cores (or a dask cluster, as ``hopperhet sweep`` chooses), skips the finished runs and
    resumes the killed ones; the short mode sweeps the opening D (``--openings 6,12``, files
    ``D<D>_seed<S>.h5``) instead of ``--vf``;
-2. analyze: ``hopperhet analyze DIR/runs/X.h5 -o DIR/results/X.h5`` per run;
+2. analyze, twice per run: ``hopperhet analyze DIR/runs/X.h5 -o DIR/results/X.h5`` (the
+   defaults: the corrected estimator) and, for the paper's estimator (a disk followed only
+   while in A, boxes clipped to A; r_c = the argmax of xi), ``hopperhet analyze DIR/runs/X.h5
+   -o DIR/results_paper/X.h5 --follow paper --box clip``;
 3. figures: ``hopperhet figures DIR/results/*.h5 -o DIR/figures`` (with ``--movie``: the
    movie of the first run at the slowest v_f as well);
-4. report: ``python paper_figures/report.py DIR/results/*.h5 --figures DIR/figures -o
-   DIR/REPORT.md`` (``--report PATH`` elsewhere): hopperhet's numbers beside the paper's,
+4. report: ``python paper_figures/report.py DIR/results/*.h5 --paper-estimator
+   DIR/results_paper/*.h5 --figures DIR/figures -o DIR/REPORT.md`` (``--report PATH``
+   elsewhere): hopperhet's numbers, by both estimators, beside the paper's,
    with the scale of the runs stated; in the short mode with ``--smoke-test``, so the report
    says at its top that its numbers mean nothing physically.
 
@@ -41,6 +45,9 @@ import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+#: The analyze options of the paper's estimator (hopperhet analyze --help; README "The analysis").
+PAPER_ESTIMATOR = ("--follow", "paper", "--box", "clip")
 
 #: Per mode: the sweep options that set the flows (with the file stem of each flow, as
 #: ``hopperhet sweep`` names its runs), the seeds and the --set overrides of every run.
@@ -97,23 +104,28 @@ def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = Fal
     exe = list(hopperhet or hopperhet_command())
     again = ["--overwrite"] if overwrite else []
     runs, results, figures = workdir / "runs", workdir / "results", workdir / "figures"
+    results_paper = workdir / "results_paper"
     sets = [a for s in cfg["sets"] for a in ("--set", s)]
     steps = [Step("sweep", tuple(exe + ["sweep", "-o", str(runs), *cfg["sweep"],
                                         "--seeds", ",".join(map(str, cfg["seeds"])), *sets, "--quiet"]), None)]
-    run_files, result_files = [], []
+    run_files, result_files, paper_files = [], [], []
     for flow in cfg["flows"]:
         for seed in cfg["seeds"]:
             stem = f"{flow}_seed{seed}"
-            run, res = runs / f"{stem}.h5", results / f"{stem}.h5"
+            run, res, res_paper = runs / f"{stem}.h5", results / f"{stem}.h5", results_paper / f"{stem}.h5"
             steps.append(Step("analyze", tuple(exe + ["analyze", str(run), "-o", str(res), *again]), res, run))
+            steps.append(Step("analyze", tuple(exe + ["analyze", str(run), "-o", str(res_paper), *PAPER_ESTIMATOR,
+                                                      *again]), res_paper, run))
             run_files.append(run)
             result_files.append(res)
+            paper_files.append(res_paper)
     extra = ["--movie", str(run_files[0]), "--movie-results", str(result_files[0])] if movie else []
     if movie and movie_frames is not None:
         extra += ["--movie-frames", str(movie_frames)]
     steps.append(Step("figures", tuple(exe + ["figures", *map(str, result_files), "-o", str(figures),
                                               "--overwrite", *extra]), None))
-    report_args = [sys.executable, str(REPORT_SCRIPT), *map(str, result_files), "--figures", str(figures),
+    report_args = [sys.executable, str(REPORT_SCRIPT), *map(str, result_files),
+                   "--paper-estimator", *map(str, paper_files), "--figures", str(figures),
                    "-o", str(report if report is not None else workdir / "REPORT.md")]
     if mode == "short":
         report_args.append("--smoke-test")

@@ -36,7 +36,7 @@ def test_short_chain_makes_runs_results_figures_and_report(short_chain):
     work, done = short_chain
     assert done.returncode == 0, (done.stdout[-3000:], done.stderr[-3000:])
     for stem in STEMS:
-        for folder in ("runs", "results"):
+        for folder in ("runs", "results", "results_paper"):
             path = work / folder / f"{stem}.h5"
             assert path.is_file() and path.stat().st_size > 0, path
     for stem in ("fig1", "fig1_colour", "fig2", "fig3", "fig4", "fig5", "scaling"):
@@ -104,8 +104,15 @@ def test_paper_plan_is_one_sweep_then_an_analysis_per_run(tmp_path):
         assert s in argv
     analyses = [s for s in steps if s.stage == "analyze"]
     names = [s.output.name for s in analyses]
-    assert names == [f"vf{v}_seed{k}.h5" for v in ("0.45", "1.13", "2.05") for k in (1, 2, 3)]
+    assert names == [f"vf{v}_seed{k}.h5" for v in ("0.45", "1.13", "2.05") for k in (1, 2, 3) for _ in range(2)]
     assert all(s.source == tmp_path / "runs" / s.output.name for s in analyses)
+    # each run twice: the defaults into results/, the paper's estimator into results_paper/
+    assert [s.output.parent.name for s in analyses] == ["results", "results_paper"] * 9
+    assert all(list(s.argv[-4:]) == ["--follow", "paper", "--box", "clip"] for s in analyses[1::2])
+    assert not any("--follow" in s.argv for s in analyses[0::2])
+    report = list(steps[-1].argv)
+    cut = report.index("--paper-estimator")
+    assert report[cut + 1:cut + 10] == [str(tmp_path / "results_paper" / n) for n in names[1::2]]
     assert [s.stage for s in steps[-2:]] == ["figures", "report"]
 
 

@@ -180,3 +180,28 @@ def test_bad_input_exits_nonzero(tmp_path, capsys):
     assert report.main([str(bad), "-o", str(tmp_path / "R.md")]) == 1
     assert report.main([str(tmp_path / "empty_dir_missing"), "-o", str(tmp_path / "R.md")]) in (1, 2)
     assert not (tmp_path / "R.md").exists()
+
+
+def test_paper_estimator_results_fill_the_paper_rule_rows(base, tmp_path):
+    """--paper-estimator: the same runs analysed the paper's way give the argmax-of-xi rows."""
+    paths = make_results(base, tmp_path, PLANTED, n=200, total=30, discard=10)
+    (tmp_path / "results_paper").mkdir()
+    from hopperhet.analysis import load_results
+
+    for k, p in enumerate(paths):  # the paper's estimator: another argmax of xi, the same runs
+        res = load_results(p)
+        save_results(dataclasses.replace(res, r_c_raw=0.9 + 0.01 * k, r_c_raw_err=0.02), tmp_path / "results_paper"
+                     / p.name)
+    out = tmp_path / "REPORT.md"
+    assert report.main([str(tmp_path / "results"), "--paper-estimator", str(tmp_path / "results_paper"), "-o",
+                        str(out), "--no-verify"]) == 0
+    text = out.read_text()
+    rows = table_rows(text)
+    label = "r_c, paper's estimator (followed only in A, clipped boxes, argmax ξ)"
+    value, verdict = rows[(label, "0.45 (hopperhet 0.455)")]
+    assert value.startswith("0.905 ± 0.005") and verdict == "disagree"  # seeds at 0.90 and 0.91, paper 0.40-0.50
+    assert not any(q == "r_c, paper's rule (argmax ξ)" for q, _ in rows)  # the default analysis' argmax is not used
+    assert "analysed with `--follow paper --box clip`" in text.split("## Runs", 1)[0]
+    plain = tmp_path / "PLAIN.md"
+    assert report.main([str(tmp_path / "results"), "-o", str(plain), "--no-verify"]) == 0
+    assert any(q == "r_c, paper's rule (argmax ξ)" for q, _ in table_rows(plain.read_text()))
