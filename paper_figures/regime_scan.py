@@ -45,9 +45,11 @@ CRITERIA = {
     "min_margin_to_surface_and_funnel_d": 5.0,
     "units": "d = d_s = 1 (the smaller diameter); the analysis' margin checks use its own d",
     "ranking": "meets all criteria first, then by region area (width x height)",
-    "choice": "the default geometry is the one with the largest fraction of its analysed runs (every seed, "
-              "every v_f, at the calibrated openings) that meet all criteria, then the most v_f values "
-              "covered, then the largest smallest region area over those runs (fixed before the W = 22 runs)",
+    "choice": "the default geometry is, among those run at every paper v_f (0.45, 1.13, 2.05: the criteria "
+              "hold 'at every paper v_f'), the one with the largest fraction of its analysed runs (every seed, "
+              "every v_f, at the calibrated openings) that meet all criteria, then the largest smallest region "
+              "area over those runs (fixed before the W = 22 runs; coverage made the first key after the first "
+              "draft, fraction first, put one-run variants at a single v_f on top)",
     "caging": "an outcome (MSD slopes), not a criterion",
 }
 WIDTHS = (12.0, 15.0, 20.0, 25.0)
@@ -75,11 +77,13 @@ class Scene:
     insert_height: float = 2.0
     keep_exit_velocity: bool = False
     n: int = 1000
+    wall_restitution: float = 1.0
 
     @property
     def key(self) -> str:
         rule = "exitv" if self.keep_exit_velocity else "rest"
-        return (f"W{self.width:g}_a{self.angle:g}_ins{self.insert_height:g}_{rule}"
+        wall = "" if self.wall_restitution == 1.0 else f"_ew{self.wall_restitution:g}"
+        return (f"W{self.width:g}_a{self.angle:g}_ins{self.insert_height:g}_{rule}{wall}"
                 f"_N{self.n}_vf{self.target_vf:g}")
 
     def settings(self, opening: float) -> dict:
@@ -87,7 +91,7 @@ class Scene:
         return {"hopper.width": self.width, "hopper.funnel_angle": self.angle, "hopper.opening": round(opening, 3),
                 "hopper.insert_height": self.insert_height,
                 "hopper.keep_exit_velocity": "true" if self.keep_exit_velocity else "false",
-                "particles.n": self.n}
+                "particles.n": self.n, "collisions.wall_normal_restitution": self.wall_restitution}
 
 
 @dataclass(frozen=True)
@@ -551,16 +555,16 @@ def scan_scene(scene: Scene, record: Record, protocol: Protocol, runs: Path, sto
 
 
 def robustness(record: Record) -> list[dict]:
-    """One row per geometry (W, angle, re-insertion rule): its analysed runs at calibrated openings
-    (every seed, every v_f), the fraction meeting all criteria and the smallest region area, ranked
-    by ``CRITERIA["choice"]``."""
+    """One row per geometry (W, angle, re-insertion rule, wall restitution): its analysed runs at
+    calibrated openings (every seed, every v_f), the fraction meeting all criteria and the smallest
+    region area, ranked by ``CRITERIA["choice"]`` (the v_f covered, then the fraction, then the area)."""
     calibrated = {(r["scene_key"], r["opening"]) for r in record.data["runs"] if r.get("role") == "calibrated"}
     rows: dict[str, dict] = {}
     for r in record.data["runs"]:
         if (r["scene_key"], r["opening"]) not in calibrated or "region_width" not in r:
             continue
         s = r["scene"]
-        geo = Scene(s["width"], s["angle"], TARGET_VF, s["insert_height"], s["keep_exit_velocity"], s["n"]).key
+        geo = Scene(**{**s, "target_vf": TARGET_VF}).key
         geo = geo.rsplit("_vf", 1)[0]
         row = rows.setdefault(geo, {"geometry": geo, "runs": []})
         row["runs"].append({"target_vf": s["target_vf"], "seed": r["seed"], "opening": r["opening"],
@@ -574,17 +578,18 @@ def robustness(record: Record) -> list[dict]:
         row["fraction_meeting"] = row["n_meeting"] / len(runs)
         row["v_f_covered"] = sorted({x["target_vf"] for x in runs})
         row["min_region_area"] = min(x["region_width"] * x["region_height"] for x in runs)
-    rank = lambda r: (-r["fraction_meeting"], -len(r["v_f_covered"]), -r["min_region_area"])  # noqa: E731
+    rank = lambda r: (-len(r["v_f_covered"]), -r["fraction_meeting"], -r["min_region_area"])  # noqa: E731
     return sorted(rows.values(), key=rank)
 
 
 def parse_scene(text: str) -> list[Scene]:
-    """``W:angle`` (both v_f of the scan) or ``W:angle:v_f``."""
+    """``W:angle`` (both v_f of the scan), ``W:angle:v_f`` or ``W:angle:v_f:wall_restitution``."""
     parts = [float(v) for v in text.split(":")]
-    if len(parts) not in (2, 3):
-        raise argparse.ArgumentTypeError(f"--scene {text!r}: expected W:angle or W:angle:v_f")
-    vfs = parts[2:] or [TARGET_VF, SLOW_VF]
-    return [Scene(parts[0], parts[1], target_vf=v) for v in vfs]
+    if len(parts) not in (2, 3, 4):
+        raise argparse.ArgumentTypeError(f"--scene {text!r}: expected W:angle, W:angle:v_f or W:angle:v_f:e_wall")
+    vfs = parts[2:3] or [TARGET_VF, SLOW_VF]
+    wall = parts[3] if len(parts) == 4 else 1.0
+    return [Scene(parts[0], parts[1], target_vf=v, wall_restitution=wall) for v in vfs]
 
 
 def grid() -> list[Scene]:
