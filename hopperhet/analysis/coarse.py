@@ -401,9 +401,13 @@ def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_value
     out = np.empty((l_half.size, max(count, 1), nr))
     cnt = np.empty((l_half.size, max(count, 1), nr + 1), np.int32)
     run = np.empty((max(count, 1), 2, nr))
-    if count:
-        _kernels(_shift(box, region))[0](*_common_args(tau, ncross, origins, l_half, region), own, first, count, 1,
-                                         out, cnt, run)
+    if count:  # the kernel sees this origin alone (its disks are their own neighbours)
+        one = Origins(t0_frames=origins.t0_frames[origin_index:origin_index + 1],
+                      offsets=np.array([0, count], np.int32), frame=origins.frame[first:last],
+                      origin=np.zeros(count, np.int32), disk=origins.disk[first:last], end=origins.end[first:last],
+                      position=np.ascontiguousarray(origins.position[first:last]))
+        _kernels(_shift(box, region))[0](*_common_args(tau[first:last], ncross[first:last], one, l_half, region), own,
+                                         0, count, 1, out, cnt, run)
     values = out[:, :count].transpose(1, 0, 2)[:, inverse, :]  # sorted order
     result = np.empty_like(values)
     result[:, order, :] = values
