@@ -583,13 +583,15 @@ def robustness(record: Record) -> list[dict]:
 
 
 def parse_scene(text: str) -> list[Scene]:
-    """``W:angle`` (both v_f of the scan), ``W:angle:v_f`` or ``W:angle:v_f:wall_restitution``."""
+    """``W:angle`` (both v_f of the scan), ``W:angle:v_f``, ``W:angle:v_f:e_wall`` or
+    ``W:angle:v_f:e_wall:N``."""
     parts = [float(v) for v in text.split(":")]
-    if len(parts) not in (2, 3, 4):
-        raise argparse.ArgumentTypeError(f"--scene {text!r}: expected W:angle, W:angle:v_f or W:angle:v_f:e_wall")
+    if len(parts) not in (2, 3, 4, 5):
+        raise argparse.ArgumentTypeError(f"--scene {text!r}: expected W:angle[:v_f[:e_wall[:N]]]")
     vfs = parts[2:3] or [TARGET_VF, SLOW_VF]
-    wall = parts[3] if len(parts) == 4 else 1.0
-    return [Scene(parts[0], parts[1], target_vf=v, wall_restitution=wall) for v in vfs]
+    wall = parts[3] if len(parts) >= 4 else 1.0
+    n = int(parts[4]) if len(parts) == 5 else 1000
+    return [Scene(parts[0], parts[1], target_vf=v, wall_restitution=wall, n=n) for v in vfs]
 
 
 def grid() -> list[Scene]:
@@ -700,8 +702,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--reanalyse", action="store_true",
                    help="only re-analyse the recorded runs whose analysis code differs from the tree's")
     p.add_argument("--scene", action="append", default=[], type=parse_scene,
-                   help="a further geometry to calibrate and analyse after the grid: W:angle (v_f 1.13 and 0.45) "
-                        "or W:angle:v_f (repeatable)")
+                   help="a further geometry to calibrate and analyse after the grid: W:angle (v_f 1.13 and 0.45), "
+                        "W:angle:v_f, W:angle:v_f:e_wall or W:angle:v_f:e_wall:N (repeatable)")
     p.add_argument("--repeat-seed", type=int, default=None,
                    help="after the scan, re-run the best configurations with this seed at their opening")
     p.add_argument("--repeat-top", type=int, default=2,
