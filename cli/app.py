@@ -19,7 +19,7 @@ app = typer.Typer(
 
 
 def _register() -> None:
-    for name in ("simulate", "analyze", "calibrate", "sweep", "figures"):
+    for name in ("simulate", "analyze", "calibrate", "sweep", "figures", "config"):
         try:
             module = __import__(f"hopperhet.cli.{name}", fromlist=[name])
         except ModuleNotFoundError as exc:  # a command not built yet

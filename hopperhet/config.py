@@ -39,6 +39,29 @@ ASSUMED = {
 }
 
 
+#: Keys whose default is the paper's (MODEL.md marks them "paper"); the others are in
+#: :data:`ASSUMED` (this project's reading of what the paper leaves open) or are choices of
+#: the method that leave the physics unchanged ("method": numerics, protocol, test scenes).
+PAPER = frozenset({"particles.n", "particles.d_small", "particles.d_large", "collisions.mu", "collisions.mu_wall",
+                   "collisions.v_cut", "hopper.p_reflect", "run.total_time", "run.discard_time"})
+
+#: The unit of every key (MODEL.md: d_s = m_s = g = 1; time in sqrt(d_s/g)); "1": a pure number.
+UNITS = {
+    "scene": "-", "particles.n": "disks", "particles.d_small": "d_s", "particles.d_large": "d_s",
+    "particles.fraction_small": "1", "particles.mass_exponent": "1",
+    "collisions.mu": "1", "collisions.mu_wall": "1", "collisions.wall_normal_restitution": "1",
+    "collisions.v_cut": "sqrt(g d_s)", "collisions.v_min_wall": "sqrt(g d_s)", "collisions.v_min_pair": "sqrt(g d_s)",
+    "box.width": "d_s", "box.height": "d_s", "box.area_fraction": "1", "box.gravity": "g",
+    "box.initial_speed": "sqrt(g d_s)",
+    "hopper.width": "d_s", "hopper.opening": "d_s", "hopper.funnel_angle": "degrees", "hopper.p_reflect": "1",
+    "hopper.gravity": "g", "hopper.insert_height": "d_s", "hopper.insert_band": "d_max",
+    "hopper.keep_exit_velocity": "-", "hopper.initial_packing": "1", "hopper.clog_time": "sqrt(d_s/g)",
+    "run.total_time": "sqrt(d_s/g)", "run.discard_time": "sqrt(d_s/g)", "run.dt_snap": "sqrt(d_s/g)",
+    "run.seed": "-", "run.batch_events": "events", "run.zeno_events": "events",
+    "run.checkpoint_interval": "sqrt(d_s/g)", "run.cell_capacity": "disks",
+}
+
+
 class ConfigError(ValueError):
     """A configuration value is missing, unknown or outside its allowed range.
 
@@ -67,18 +90,28 @@ def _finite(name: str, value: Any) -> float:
     return value
 
 
-def _check_range(name: str, value: Any, lo: float, hi: float, *, lo_open=False, hi_open=False) -> float:
+#: The allowed range of every checked key, as the checks word it (filled by the checks
+#: themselves, so the listing cannot drift from them; :func:`parameters` makes sure every
+#: section has run its checks once).  A bound set by another key names that key.
+ALLOWED: dict[str, str] = {}
+
+
+def _check_range(name: str, value: Any, lo: float, hi: float, *, lo_open=False, hi_open=False,
+                 hi_key: str | None = None) -> float:
+    lb = "(" if lo_open else "["
+    rb = ")" if hi_open else "]"
+    ALLOWED.setdefault(name, f"a number in {lb}{lo:g}, {hi_key or format(hi, 'g')}{rb}")
     v = _finite(name, value)
     bad_lo = v <= lo if lo_open else v < lo
     bad_hi = v >= hi if hi_open else v > hi
     if bad_lo or bad_hi:
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
-        raise ConfigError(name, value, f"a number in {lb}{lo:g}, {hi:g}{rb}")
+        raise ConfigError(name, value, f"a number in {lb}{lo:g}, {hi:g}{rb}"
+                          + (f" ({hi_key} = {hi:g})" if hi_key else ""))
     return v
 
 
 def _check_int(name: str, value: Any, lo: int, hi: int) -> int:
+    ALLOWED.setdefault(name, f"an integer in [{lo}, {hi}]")
     if isinstance(value, bool) or not isinstance(value, int):
         raise ConfigError(name, value, f"an integer in [{lo}, {hi}]")
     if not lo <= value <= hi:
@@ -196,12 +229,13 @@ class Hopper:
     def __post_init__(self):
         _coerce_floats(self)
         _check_range("hopper.width", self.width, 0.0, 1e6, lo_open=True)
-        _check_range("hopper.opening", self.opening, 0.0, self.width, lo_open=True, hi_open=True)
+        _check_range("hopper.opening", self.opening, 0.0, self.width, lo_open=True, hi_open=True, hi_key="hopper.width")
         _check_range("hopper.funnel_angle", self.funnel_angle, 0.0, 90.0, lo_open=True, hi_open=True)
         _check_range("hopper.p_reflect", self.p_reflect, 0.0, 1.0)
         _check_range("hopper.gravity", self.gravity, 0.0, 1e3, lo_open=True)
         _check_range("hopper.insert_height", self.insert_height, 0.0, 1e3, lo_open=True)
         _check_range("hopper.insert_band", self.insert_band, 0.0, 1e3)
+        ALLOWED.setdefault("hopper.keep_exit_velocity", "true or false")
         if not isinstance(self.keep_exit_velocity, bool):
             raise ConfigError("hopper.keep_exit_velocity", self.keep_exit_velocity, "true or false")
         _check_range("hopper.initial_packing", self.initial_packing, 0.0, 0.8, lo_open=True)
@@ -232,8 +266,8 @@ class Run:
     def __post_init__(self):
         _coerce_floats(self)
         _check_range("run.total_time", self.total_time, 0.0, 1e9, lo_open=True)
-        _check_range("run.discard_time", self.discard_time, 0.0, self.total_time, hi_open=True)
-        _check_range("run.dt_snap", self.dt_snap, 0.0, self.total_time, lo_open=True)
+        _check_range("run.discard_time", self.discard_time, 0.0, self.total_time, hi_open=True, hi_key="run.total_time")
+        _check_range("run.dt_snap", self.dt_snap, 0.0, self.total_time, lo_open=True, hi_key="run.total_time")
         _check_int("run.seed", self.seed, 0, 2**63 - 1)
         _check_int("run.batch_events", self.batch_events, 1, 2**40)
         _check_int("run.zeno_events", self.zeno_events, 10, 2**40)
@@ -270,6 +304,7 @@ class SimulationConfig:
     run: Run = field(default_factory=Run)
 
     def __post_init__(self):
+        ALLOWED.setdefault("scene", f"one of {', '.join(SCENES)}")
         if self.scene not in SCENES:
             raise ConfigError("scene", self.scene, f"one of {', '.join(SCENES)}")
         if self.scene == "hopper":
@@ -377,3 +412,32 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     raise TypeError(f"cannot write {v!r} as TOML")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One configuration key as ``hopperhet config`` lists it."""
+
+    key: str
+    default: Any
+    unit: str
+    allowed: str
+    source: str  # "paper", "assumed" or "method"
+    note: str
+
+
+def parameters() -> list[Parameter]:
+    """Every key of :class:`SimulationConfig`, in TOML order, with its default, unit, allowed
+    range (as the checks word it), and whether its default is the paper's, assumed or a
+    choice of the method."""
+    SimulationConfig()
+    SimulationConfig(scene="box")  # both scenes' checks have run: ALLOWED is complete
+    cfg = SimulationConfig()
+    out = [Parameter("scene", cfg.scene, UNITS["scene"], ALLOWED["scene"], "method", "")]
+    for section in ("particles", "collisions", "box", "hopper", "run"):
+        for f in fields(getattr(cfg, section)):
+            key = f"{section}.{f.name}"
+            source = "paper" if key in PAPER else "assumed" if key in ASSUMED else "method"
+            out.append(Parameter(key, getattr(getattr(cfg, section), f.name), UNITS[key], ALLOWED[key], source,
+                                 ASSUMED.get(key, "")))
+    return out

@@ -49,3 +49,55 @@ def test_sync_schedule():
     run = SimulationConfig().run
     assert run.n_sync == 20000 and run.first_recorded == 10000
     assert math.isclose(run.sync_time(run.first_recorded), 500.0)
+
+
+# --------------------------------------------------------------------------- hopperhet config
+def test_every_key_is_listed_with_unit_range_and_source():
+    from dataclasses import fields
+
+    from hopperhet.config import ASSUMED, PAPER, UNITS, parameters
+
+    listed = parameters()
+    cfg = SimulationConfig()
+    keys = ["scene"] + [f"{s}.{f.name}" for s in ("particles", "collisions", "box", "hopper", "run")
+                        for f in fields(getattr(cfg, s))]
+    assert [p.key for p in listed] == keys and set(UNITS) == set(keys)
+    assert PAPER <= set(keys)
+    for p in listed:
+        assert p.unit and p.allowed and p.source in ("paper", "assumed", "method")
+        assert (p.source == "assumed") == (p.key in ASSUMED and p.key not in PAPER)
+
+
+def test_the_listed_range_is_the_one_the_check_enforces():
+    import re
+
+    from hopperhet.config import parameters
+
+    checked = 0
+    for p in parameters():
+        m = re.fullmatch(r"a number in ([\[(])(\S+), (\S+)([\])])", p.allowed)
+        if not m or p.key.startswith("box.") or not re.fullmatch(r"[-+0-9.e]+", m.group(3)):
+            continue  # only plain numeric bounds (box.* need the box scene)
+        too_big = float(m.group(3)) * 2 + 1
+        with pytest.raises(ConfigError) as info:
+            SimulationConfig().with_overrides([f"{p.key}={too_big!r}"])
+        assert info.value.parameter == p.key and info.value.allowed == p.allowed
+        checked += 1
+    assert checked >= 15
+
+
+def test_config_command_lists_keys_and_prints_a_default_toml():
+    from typer.testing import CliRunner
+
+    from hopperhet.cli.app import app
+
+    out = CliRunner().invoke(app, ["config", "hopper.width", "run"])
+    assert out.exit_code == 0, out.output
+    lines = out.output.splitlines()
+    assert lines[0].split() == ["key", "default", "unit", "allowed", "default", "is"]
+    assert any(ln.split()[:3] == ["hopper.width", f"{SimulationConfig().hopper.width:g}", "d_s"] for ln in lines)
+    assert sum(ln.startswith("run.") for ln in lines) == 8 and "hopper.width:" in out.output  # its assumption
+    bad = CliRunner().invoke(app, ["config", "hopper.widht"])
+    assert bad.exit_code == 2 and "hopper.widht" in bad.output
+    toml = CliRunner().invoke(app, ["config", "--toml"])
+    assert toml.exit_code == 0 and SimulationConfig.from_toml(toml.output) == SimulationConfig()
