@@ -67,6 +67,9 @@ def analyze(
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for the kernels (>= 1)."),
     group: Optional[str] = typer.Option(None, "--group", help="Particles group, if the file has several."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
+    finished_only: bool = typer.Option(False, "--finished-only",
+                                       help="Refuse (exit 1) a hopperhet run that has not reached its total time, "
+                                            "instead of warning and analysing what it holds."),
 ) -> None:
     """Relaxation times, coarse graining, xi(r), r_c, xi* and the MSD of one run (MODEL.md)."""
     import os
@@ -97,6 +100,12 @@ def analyze(
     except TrajectoryError as exc:
         err(f"Error: {exc}", err=True)
         raise typer.Exit(1) from None
+    unfinished = _unfinished(run, traj)
+    if unfinished:
+        if finished_only:
+            err(f"Error: {unfinished} (--finished-only)", err=True)
+            raise typer.Exit(1)
+        err(f"Warning: {unfinished}; analysing the {traj.n_frames} frames it holds", err=True)
     try:
         result = _run_with_progress(lambda cb: run_analysis(traj, settings, progress=cb, threads=threads,
                                                             input_sha256=file_sha256(run)))
@@ -117,6 +126,24 @@ def analyze(
     typer.echo(summary_json(result))
     for line in result.warnings:
         err(f"Warning: {line}", err=True)
+
+
+def _unfinished(run: Path, traj) -> str | None:
+    """Why ``run`` is an unfinished hopperhet run (killed or stopped before its total time), or
+    None: finished, or a trajectory from elsewhere (no hopperhet configuration to compare with)."""
+    from hopperhet.io.h5md import FileError
+    from hopperhet.simulation import stored_state
+
+    try:
+        config, k = stored_state(run)
+    except (FileError, KeyError, ValueError):
+        return None
+    if k is not None and k >= config.run.n_sync:
+        return None
+    last = f"t = {float(traj.times[-1]):g}" if traj.n_frames else "no frame"
+    done = "no checkpoint" if k is None else f"its last checkpoint at t = {config.run.sync_time(k):g}"
+    return (f"{run} is an unfinished run: recorded up to {last} of run.total_time = {config.run.total_time:g} "
+            f"({done}); finish it with `hopperhet simulate --resume -o {run}`")
 
 
 def _settings(r_grid, l_grid, region, stride, follow_region=None, origin_end_margin=0.0, extra=None):

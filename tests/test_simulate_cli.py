@@ -191,3 +191,29 @@ def test_resume_with_new_settings_is_refused(box_run):
     out, _ = box_run
     result = simulate("-o", out, "--resume", "--set", "collisions.mu=0.9")
     assert result.exit_code == 2 and "--resume" in _error(result)
+
+
+def test_analyze_warns_on_an_unfinished_run_and_can_refuse_it(box_run, tmp_path):
+    """A run stopped before its total time (here: a finished one whose stored total time is
+    doubled, so its last checkpoint is half way) is analysed with a warning saying how far it
+    got; --finished-only refuses it, writing nothing."""
+    import shutil
+
+    from hopperhet.config import SimulationConfig
+
+    out, result = box_run
+    assert result.exit_code == 0, _error(result)
+    half = tmp_path / "half.h5"
+    shutil.copyfile(out, half)
+    with h5py.File(half, "r+") as f:
+        cfg = SimulationConfig.from_toml(f["parameters"].attrs["config_toml"])
+        f["parameters"].attrs["config_toml"] = cfg.with_overrides([f"run.total_time={2 * cfg.run.total_time!r}"]).to_toml()
+    warned = CliRunner().invoke(app, ["analyze", str(half), "-o", str(tmp_path / "a.h5")])
+    line = [ln for ln in warned.output.splitlines() if "unfinished run" in ln]
+    assert len(line) == 1 and line[0].startswith("Warning:") and f"of run.total_time = {2 * cfg.run.total_time:g}" in line[0]
+    assert f"its last checkpoint at t = {cfg.run.total_time:g}" in line[0] and "--resume" in line[0]
+    refused = CliRunner().invoke(app, ["analyze", str(half), "-o", str(tmp_path / "b.h5"), "--finished-only"])
+    assert refused.exit_code == 1 and "unfinished run" in refused.output and "--finished-only" in refused.output
+    assert not (tmp_path / "b.h5").exists()
+    finished = CliRunner().invoke(app, ["analyze", str(out), "-o", str(tmp_path / "c.h5"), "--finished-only"])
+    assert "unfinished" not in finished.output  # the finished run passes the check
