@@ -32,7 +32,7 @@ def simulate(
     resume: bool = typer.Option(False, "--resume", help="Continue the killed run in OUTPUT from its last checkpoint."),
     extend: Optional[float] = typer.Option(None, "--extend", help="Lengthen the finished run in OUTPUT to total time T.",
                                            metavar="T"),
-    quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress (bar on a terminal, lines otherwise)."),
 ) -> None:
     """Simulate the granular hopper (or the closed box) with event-driven dynamics."""
     from hopperhet.config import ConfigError, SimulationConfig
@@ -117,14 +117,32 @@ def _build_config(config_path, scene, assignments, vf, seed):
 
 
 class _ProgressBar:
-    """A rich progress bar fed by the library's progress callback (owned by the CLI)."""
+    """Progress for people and for logs, fed by the library's progress callback (owned by the CLI).
+
+    On a terminal: a rich progress bar.  Otherwise (a pipe, a log, CI): plain lines on stderr,
+    one before the run says that a first run compiles the kernels, then one every
+    ``PLAIN_EVERY_S`` seconds of wall time or ``PLAIN_EVERY_FRACTION`` of the run, whichever
+    comes first.  Nothing with ``--quiet``.
+    """
+
+    PLAIN_EVERY_S = 10.0
+    PLAIN_EVERY_FRACTION = 0.05
 
     def __init__(self, disabled: bool):
+        self.quiet = disabled
         self.disabled = disabled or not sys.stderr.isatty()
+        self.plain = not disabled and not sys.stderr.isatty()
         self._progress = None
         self._task = None
+        self._last = None  # (wall clock, simulated time) of the last plain line
+        self._start = None
 
     def __enter__(self):
+        if not self.quiet:
+            from hopperhet.runtime import cache_dir
+
+            typer.echo(f"compiling the kernels: about a minute on the first run on this machine; later runs load "
+                       f"them from {cache_dir()}", err=True)
         if not self.disabled:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -134,11 +152,30 @@ class _ProgressBar:
         return self
 
     def update(self, p) -> None:
+        if self.plain:
+            self._plain(p)
         if self._progress is None:
             return
         if self._task is None:
             self._task = self._progress.add_task("simulate", total=p.total_time, rate="")
         self._progress.update(self._task, completed=p.time, rate=f"{p.events_per_second / 1e6:.2f} M events/s")
+
+    def _plain(self, p) -> None:
+        import time
+
+        now = time.monotonic()
+        if self._start is None:
+            self._start = self._last = (now, p.time)
+            return
+        wall, t = self._last
+        if now - wall < self.PLAIN_EVERY_S and p.time - t < self.PLAIN_EVERY_FRACTION * p.total_time \
+                and p.time < p.total_time:
+            return
+        self._last = (now, p.time)
+        w0, t0 = self._start
+        left = (now - w0) * (p.total_time - p.time) / (p.time - t0) if p.time > t0 else float("nan")
+        typer.echo(f"t = {p.time:.2f} / {p.total_time:g} ({100 * p.time / p.total_time:.0f}%), "
+                   f"{p.events_per_second / 1e6:.2f} M events/s, {_duration(left)} left", err=True)
 
     def stop(self) -> None:
         if self._progress is not None:
@@ -147,6 +184,14 @@ class _ProgressBar:
 
     def __exit__(self, *exc):
         self.stop()
+
+
+def _duration(seconds: float) -> str:
+    if seconds != seconds:  # NaN
+        return "?"
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m" if seconds >= 3600 else \
+        f"{seconds // 60}m{seconds % 60:02d}s" if seconds >= 60 else f"{seconds}s"
 
 
 def _print_summary(s) -> None:

@@ -217,3 +217,21 @@ def test_analyze_warns_on_an_unfinished_run_and_can_refuse_it(box_run, tmp_path)
     assert not (tmp_path / "b.h5").exists()
     finished = CliRunner().invoke(app, ["analyze", str(out), "-o", str(tmp_path / "c.h5"), "--finished-only"])
     assert "unfinished" not in finished.output  # the finished run passes the check
+
+
+def test_progress_is_plain_lines_off_a_terminal_and_nothing_when_quiet(tmp_path):
+    """CliRunner's stderr is no terminal: a line about compiling, then progress lines (every
+    5% of the run at most, the last at its end), each with time, rate and time left."""
+    import re
+
+    loud = simulate("-o", tmp_path / "loud.h5", *[a for a in BOX if a != "--quiet"])
+    assert loud.exit_code == 0, _error(loud)
+    text = loud.output
+    assert "compiling the kernels" in text and "later runs load them from" in text
+    lines = re.findall(r"^t = ([0-9.]+) / ([0-9.]+) \(\d+%\), [0-9.]+ M events/s, \S+ left$", text, re.M)
+    assert len(lines) >= 2 and float(lines[-1][0]) == float(lines[-1][1])  # the last one at the end
+    done = [float(t) for t, _ in lines]
+    assert done == sorted(done) and len(done) <= 21  # at most one per 5% of the run (and the end)
+    quiet = simulate("-o", tmp_path / "quiet.h5", *BOX)  # BOX has --quiet
+    assert quiet.exit_code == 0 and "compiling the kernels" not in quiet.output
+    assert not re.search(r"^t = ", quiet.output, re.M)
