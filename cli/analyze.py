@@ -67,6 +67,7 @@ def analyze(
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for the kernels (>= 1)."),
     group: Optional[str] = typer.Option(None, "--group", help="Particles group, if the file has several."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing output files."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress (bar on a terminal, lines otherwise)."),
     finished_only: bool = typer.Option(False, "--finished-only",
                                        help="Refuse (exit 1) a hopperhet run that has not reached its total time, "
                                             "instead of warning and analysing what it holds."),
@@ -108,7 +109,7 @@ def analyze(
         err(f"Warning: {unfinished}; analysing the {traj.n_frames} frames it holds", err=True)
     try:
         result = _run_with_progress(lambda cb: run_analysis(traj, settings, progress=cb, threads=threads,
-                                                            input_sha256=file_sha256(run)))
+                                                            input_sha256=file_sha256(run)), quiet=quiet)
     except AnalysisError as exc:
         if exc.option in _OPTION_NAMES and (exc.option != "region" or region is not None) \
                 and (exc.option != "follow_region" or follow_region is not None):
@@ -169,14 +170,30 @@ def _settings(r_grid, l_grid, region, stride, follow_region=None, origin_end_mar
                                  param_hint=f"'{option}'") from None
 
 
-def _run_with_progress(work):
-    """Call ``work(callback)`` with a rich progress bar on stderr fed by the callback."""
+def _run_with_progress(work, quiet: bool = False):
+    """Call ``work(callback)`` with progress on stderr fed by the callback: a rich bar on a
+    terminal, else a plain line at each new stage and every 10 s; nothing when ``quiet``."""
+    import time
+
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
+    if quiet:
+        return work(lambda stage, fraction: None)
     console = Console(stderr=True)
+    if not console.is_terminal:
+        start = time.monotonic()
+        last = {"stage": None, "t": start}
+
+        def plain(stage: str, fraction: float) -> None:
+            now = time.monotonic()
+            if stage != last["stage"] or now - last["t"] >= 10.0:
+                last.update(stage=stage, t=now)
+                typer.echo(f"analysis: {stage} ({100 * fraction:.0f}% done, {now - start:.0f} s)", err=True)
+
+        return work(plain)
     with Progress(TextColumn("{task.description:<12}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
-                  TimeElapsedColumn(), console=console, transient=False, disable=not console.is_terminal) as bar:
+                  TimeElapsedColumn(), console=console, transient=False) as bar:
         task = bar.add_task("analysis", total=1.0)
 
         def callback(stage: str, fraction: float) -> None:

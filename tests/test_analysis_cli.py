@@ -122,3 +122,16 @@ def test_a_failed_condition_is_one_warning_line_and_the_summary_says_why(run_fil
     assert summary["region_checks_passed"] is False
     assert set(summary["static_removed"]) >= {"r_c", "xi_star", "r_c_valid", "xi_excess_star"}
     assert len(warnings) == len(load_results(out).warnings)
+
+
+def test_progress_off_a_terminal_is_a_line_per_stage_and_nothing_when_quiet(run_file, tmp_path):
+    import re
+
+    loud = invoke(run_file, "-o", tmp_path / "a.h5", "--r-grid", "0.05:0.4:0.05", "--stride", "5")
+    assert loud.exit_code == 0, loud.output
+    stages = re.findall(r"^analysis: (\w+) \((\d+)% done, \d+ s\)$", loud.output, re.M)
+    names = [s for s, _ in stages]
+    assert {"relaxation", "coarse", "msd"} <= set(names) and len(names) == len(set(names))  # one line each here
+    assert [int(p) for _, p in stages] == sorted(int(p) for _, p in stages)
+    quiet = invoke(run_file, "-o", tmp_path / "b.h5", "--r-grid", "0.05:0.4:0.05", "--stride", "5", "--quiet")
+    assert quiet.exit_code == 0 and "analysis:" not in quiet.output
