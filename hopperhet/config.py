@@ -22,8 +22,10 @@ ASSUMED = {
     "collisions.wall_normal_restitution": "wall normal restitution 1 (MODEL.md, assumed)",
     "collisions.v_min_wall": "a disk leaves a wall at least at v_min = 1e-6 (resting-contact guard, assumed)",
     "collisions.v_min_pair": "a colliding pair separates at least at v_min = 1e-6 (sub-ulp contact guard, assumed)",
-    "hopper.width": "channel width W = 25 (MODEL.md, assumed)",
-    "hopper.funnel_angle": "funnel walls at 45 degrees (MODEL.md, assumed)",
+    "hopper.width": "channel width W = 20, chosen by the regime study (README 'Choosing the hopper'; MODEL.md's "
+                    "first assumption, W = 25, stays reachable: --set hopper.width=25; assumed)",
+    "hopper.funnel_angle": "funnel walls at 30 degrees, chosen by the regime study (MODEL.md's first assumption: 45 "
+                           "degrees, --set hopper.funnel_angle=45; assumed)",
     "hopper.opening": "opening width D, calibrated against v_f (MODEL.md, assumed)",
     "hopper.insert_height": "re-insertion height above the free surface (assumed)",
     "hopper.insert_band": "re-insertion line drawn per snapshot in a band 4 d_max high (assumed: one fixed "
@@ -35,7 +37,9 @@ ASSUMED = {
                               "against criteria fixed before it, never by r_c: a region A at least 10 d wide and "
                               "20 d tall, uniform in v_y along and across the flow (10%), granular temperature (25%) "
                               "and area fraction (3%), at least 5 d from the free surface and the funnel, at every "
-                              "paper v_f (README 'Choosing the hopper'; assumed)",
+                              "paper v_f; chosen by them: W = 20, 30 degrees, whose runs meet them on 7 of 10 "
+                              "(seeds x v_f); no geometry meets them on every seed at N = 1000 (README 'Choosing "
+                              "the hopper'; assumed)",
 }
 
 
@@ -215,9 +219,9 @@ class Hopper:
     ``clog_time`` time units is reported as a clog.
     """
 
-    width: float = 25.0
+    width: float = 20.0
     opening: float = 8.0
-    funnel_angle: float = 45.0
+    funnel_angle: float = 30.0
     p_reflect: float = 0.5
     gravity: float = 1.0
     insert_height: float = 2.0

@@ -73,7 +73,11 @@ def test_shipped_table_covers_the_paper_velocities():
     for e in entries:
         assert set(cal.TABLE_FIELDS) <= set(e)
         assert e["n"] == 1000 and e["v_f_err"] > 0 and e["Q"] > 0
-    assert "T=150" in table["note"] or 150.0 in table["made_with"]["total_time"]
+    # the default geometry's table is made at the paper's length, two seeds at each opening
+    assert table["made_with"]["total_time"] == [1000.0] and table["made_with"]["discard_time"] == [500.0]
+    assert table["made_with"]["seeds"] == [1, 2]
+    for D in {e["opening"] for e in entries}:
+        assert sorted(e["seed"] for e in entries if e["opening"] == D) == [1, 2]
     openings = []
     for vf in (0.45, 1.13, 2.05):
         D = cal.opening_for_vf(vf)
