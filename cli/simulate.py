@@ -59,7 +59,17 @@ def simulate(
 
     from hopperhet.engine.engine import EngineError
     from hopperhet.io.h5md import FileError
-    from hopperhet.simulation import ClogError, resume_simulation, run_simulation
+    from hopperhet.simulation import ClogError, resume_simulation, run_simulation, stored_state
+
+    if cfg is None:  # a missing, unreadable or foreign file: one line, before the compile notice
+        if not output.exists():
+            err(f"Error: {output} does not exist: nothing to resume")
+            raise typer.Exit(2)
+        try:
+            stored_state(output)
+        except FileError as exc:
+            err(f"Error: {exc}")
+            raise typer.Exit(1) from None
 
     with _ProgressBar(disabled=quiet) as bar:
         try:
