@@ -215,20 +215,22 @@ def test_paper_figure_script_and_chain_dry_run(result_files, tmp_path):
                            "--workdir", str(tmp_path / "chain")], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
-    assert len(lines) == 1 + 4 + 2 and not (tmp_path / "chain").exists()
+    assert len(lines) == 1 + 2 * 4 + 2 and not (tmp_path / "chain").exists()  # each run analysed both ways
     assert " sweep -o " in lines[0] and " --openings 6,12 --seeds 1,2 " in lines[0]
     assert "--set particles.n=200 --set run.total_time=30 --set run.discard_time=10" in lines[0]
     assert lines[0].split(" -o ")[1].split()[0].endswith("chain/runs")
     assert " analyze " in lines[1] and "runs/D6_seed1.h5 -o " in lines[1] and lines[1].endswith("results/D6_seed1.h5")
+    assert lines[2].endswith("results_paper/D6_seed1.h5 --follow paper --box clip")
     assert " figures " in lines[-2] and lines[-2].count("results/D") == 4
     assert "report.py " in lines[-1] and lines[-1].count("results/D") == 4 and "--smoke-test" in lines[-1]
+    assert lines[-1].count("results_paper/D") == 4 and "--paper-estimator" in lines[-1]
     paper = subprocess.run([sys.executable, str(REPO / "paper_figures" / "run_chain.py"), "--paper", "--dry-run",
                             "--workdir", str(tmp_path / "paper")], capture_output=True, text=True, timeout=60)
     lines = paper.stdout.splitlines()
-    assert paper.returncode == 0 and len(lines) == 1 + 9 + 2 and "--smoke-test" not in lines[-1]
+    assert paper.returncode == 0 and len(lines) == 1 + 2 * 9 + 2 and "--smoke-test" not in lines[-1]
     assert " sweep " in lines[0] and " --vf 0.45,1.13,2.05 --seeds 1,2,3 " in lines[0]
     assert "run.total_time=1000" in lines[0]
-    assert sum(" analyze " in x and "vf1.13_seed" in x for x in lines) == 3
+    assert sum(" analyze " in x and "vf1.13_seed" in x for x in lines) == 2 * 3
 
 
 def test_fig4_inset_and_legend_avoid_the_curves():
