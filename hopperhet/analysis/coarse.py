@@ -358,7 +358,7 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     run = np.empty((chunk_cap, 2, nr))
     args = _common_args(tau, ncross, origins, l_half, region)
     values_kernel, deviations_kernel = _kernels(_shift(box, region))
-    ncross = np.ascontiguousarray(ncross, dtype=np.int32)
+    ncross = args[2]  # the contiguous i32 copy _common_args made for the kernels
     tau_bar = np.ascontiguousarray(tau_bar)
     if null_expectation:
         _, tau_var, n_unc = origin_moments(tau, origins)
