@@ -1,6 +1,6 @@
 """Benchmark of the analysis at paper scale, and of the MSD against freud.
 
-    /tmp/venv/bin/python benchmarks/bench_analysis.py [--frames 10000] [--disks 1000] [--threads N]
+    python -m benchmarks.bench_analysis [--frames 10000] [--disks 1000] [--threads N]
         [--msd-repeats 3] [--msd-only]
 
 1. A synthetic paper-scale record (default 10^4 snapshots of 1000 disks,
@@ -32,10 +32,11 @@ import os
 import platform
 import resource
 import subprocess
-import sys
 import tempfile
 import time
 import tracemalloc
+
+from benchmarks.common import ROOT, cpu_model, module_command, package_versions
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -209,13 +210,9 @@ def main(argv=None) -> int:
         return 0
 
     os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
-    import h5py
-    import numpy as np
-
-    import hopperhet
     from hopperhet.analysis.synthetic import channel_flow, write_h5md
 
-    cmd = [sys.executable, os.path.abspath(__file__), "--msd-repeats", str(args.msd_repeats)]
+    cmd = module_command("bench_analysis", "--msd-repeats", args.msd_repeats)
     cmd += ["--threads", str(args.threads)] if args.threads else []
     with tempfile.TemporaryDirectory(prefix="hopperhet-bench-") as tmp:
         run_path, out_path = os.path.join(tmp, "run.h5"), os.path.join(tmp, "results.h5")
@@ -223,15 +220,14 @@ def main(argv=None) -> int:
         write_h5md(channel_flow(n_disks=args.disks, n_frames=args.frames, seed=1), run_path)
         t_gen = time.perf_counter() - t
         if not args.msd_only:
-            analysis = json.loads(subprocess.run(cmd + ["--child", run_path, out_path], check=True,
+            analysis = json.loads(subprocess.run(cmd + ["--child", run_path, out_path], check=True, cwd=str(ROOT),
                                                  capture_output=True, text=True).stdout.strip().splitlines()[-1])
-        msd = json.loads(subprocess.run(cmd + ["--msd-child", run_path], check=True,
+        msd = json.loads(subprocess.run(cmd + ["--msd-child", run_path], check=True, cwd=str(ROOT),
                                         capture_output=True, text=True).stdout.strip().splitlines()[-1])
         size = os.path.getsize(run_path)
-    machine = {"platform": platform.platform(), "processor": _cpu_model(), "cpu_count": os.cpu_count(),
+    machine = {"platform": platform.platform(), "processor": cpu_model(), "cpu_count": os.cpu_count(),
                "threads": args.threads, "load_average": os.getloadavg(), "note": args.note}
-    versions = {"python": platform.python_version(), "hopperhet": hopperhet.__version__,
-                "numpy": np.__version__, "h5py": h5py.__version__, "taichi": _taichi_version()}
+    versions = {"python": platform.python_version(), **package_versions(("hopperhet", "numpy", "h5py", "taichi"))}
     if args.msd_only:  # this section alone, with its own record, machine and versions
         report = {}
         if os.path.exists(args.output):
@@ -264,23 +260,6 @@ def _write(report: dict, path: str) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(report, fh, indent=2)
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _taichi_version() -> str:
-    import taichi
-
-    return ".".join(str(v) for v in taichi.__version__)
 
 
 if __name__ == "__main__":

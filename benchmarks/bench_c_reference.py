@@ -1,7 +1,7 @@
 """hopperhet's event engine against a plain-C reference of the same algorithm, from the same state.
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_c_reference.py        # N = 1e3, 1e4, 1e5 + DynamO, 2e6 events, 3 repeats
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_c_reference.py --quick   # 2e5 events, N = 1e3, 1e4 + DynamO
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_c_reference        # N = 1e3, 1e4, 1e5 + DynamO, 2e6 events, 3 repeats
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_c_reference --quick   # 2e5 events, N = 1e3, 1e4 + DynamO
     options: --events 2e6  --sizes 1000,10000,100000  --repeats 3  --cpu 1 (the core every timed child is
              pinned to with taskset)  --out benchmarks/results/c_reference.json
              --hopperhet-rev REV (the hopperhet children import REV's hopperhet/, exported with git archive;
@@ -61,17 +61,16 @@ import math
 import os
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.common import (ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY, ROOT, box_simulation, machine_info,
+                               module_command, warm_up)
+
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-sys.path.insert(0, str(HERE))
-from bench_engine import ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY, box_simulation, machine_info, warm_up  # noqa: E402
 
 C_SOURCE = HERE / "c_reference" / "edmd_box.c"
 CC = "/usr/bin/gcc"
@@ -201,9 +200,13 @@ HOPPERHET_SRC: str | None = None  # --hopperhet-src: a source tree the hopperhet
 
 def run_json(cmd: list[str], timeout: float = 3600.0) -> dict:
     env = dict(os.environ, HOPPERHET_THREADS="1")
+    cwd = str(ROOT)
     if HOPPERHET_SRC:
-        env["PYTHONPATH"] = HOPPERHET_SRC + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=str(ROOT))
+        # ``python -m`` imports from its working directory first: the child runs in HOPPERHET_SRC, so that
+        # its hopperhet/ comes before ROOT's, and finds this package through ROOT on PYTHONPATH
+        env["PYTHONPATH"] = os.pathsep.join([HOPPERHET_SRC, str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
+        cwd = HOPPERHET_SRC
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout, cwd=cwd)
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{") or ln.startswith("[")]
     if not lines or (p.returncode != 0 and p.returncode != 2):
         raise RuntimeError(f"{' '.join(cmd)}: exit {p.returncode}\n{p.stderr[-3000:]}")
@@ -211,7 +214,7 @@ def run_json(cmd: list[str], timeout: float = 3600.0) -> dict:
 
 
 def child_cmd(cpu, mode: str, *args) -> list[str]:
-    return [*pinned(cpu), sys.executable, str(Path(__file__).resolve()), mode, *[str(a) for a in args]]
+    return [*pinned(cpu), *module_command("bench_c_reference", mode, *args)]
 
 
 def build_c(meta: dict, build_dir: Path, validate: bool = False, selects: bool = True) -> Path:
@@ -306,6 +309,9 @@ def main(argv=None) -> int:
 
     global HOPPERHET_SRC
     HOPPERHET_SRC = str(Path(args.hopperhet_src).resolve()) if args.hopperhet_src else None
+    if HOPPERHET_SRC and (Path(HOPPERHET_SRC) / "benchmarks" / "__init__.py").exists():
+        ap.error(f"--hopperhet-src {HOPPERHET_SRC} holds a benchmarks package of its own, which the children "
+                 "would import instead of this one: give a directory holding only hopperhet/, or --hopperhet-rev")
     rev = None
     if args.hopperhet_rev:
         rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", args.hopperhet_rev], capture_output=True,

@@ -1,7 +1,7 @@
 """Benchmark of the event engine: event rates, scaling with N, compile time, memory, specialisation.
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_engine.py [--events 2e6] [--sizes 1000,10000,100000]
-                                                                        [--quick] [--out benchmarks/results/engine.json]
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_engine [--events 2e6] [--sizes 1000,10000,100000]
+                                                          [--quick] [--out benchmarks/results/engine.json]
 
 Every measurement runs in a fresh child process (one Taichi runtime, one thread, its own
 ``ru_maxrss``), which reports JSON to this parent; the parent prints a table and writes
@@ -34,105 +34,22 @@ import argparse
 import json
 import math
 import os
-import platform
 import resource
 import subprocess
-import sys
 import tempfile
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
+from benchmarks.common import (COLLISIONS, ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY, POPPED, ROOT, box_simulation,
+                               machine_info, module_command, warm_up)
+
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
-MEAN_DISK_AREA = math.pi / 4.0 * (1.0**2 + 1.2**2) / 2.0  # 50:50 bidisperse, d = 1 and 1.2
 TARGET_RATE_N1000 = 2.5e6
 TARGET_SCALING = 1.5
 DYNAMO_RATE = 1.9e5
-POPPED = ("pair", "wall", "corner", "cell", "outlet", "stale")
-COLLISIONS = ("pair", "wall", "corner")
-INELASTIC_GRAVITY = ["box.gravity=1", "collisions.mu=0.8", "collisions.mu_wall=0.5"]  # the scaling box
-ELASTIC_NO_GRAVITY = ["box.gravity=0", "collisions.mu=1", "collisions.mu_wall=1"]  # DynamO's scene
-
-
-# --------------------------------------------------------------------------- machine record
-def machine_info() -> dict:
-    """CPU model, cores, load, software versions, source revision and date."""
-    from importlib import metadata
-
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    versions = {}
-    for pkg in ("hopperhet", "taichi", "numpy", "h5py"):
-        try:
-            versions[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            versions[pkg] = None
-    try:
-        rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
-                             timeout=5).stdout.strip()
-        dirty = bool(subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
-                                    capture_output=True, text=True, timeout=5).stdout.strip())
-    except (OSError, subprocess.SubprocessError):
-        rev, dirty = "unknown", None
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = None
-    return {
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "machine": {"cpu_model": cpu, "cores": os.cpu_count(), "cores_available": affinity,
-                    "load_average_at_start": list(os.getloadavg()), "platform": platform.platform()},
-        "versions": {"python": platform.python_version(), **versions},
-        "source": {"git_commit": rev, "uncommitted_changes": dirty},
-        "threads": int(os.environ.get("HOPPERHET_THREADS", "1")),
-    }
 
 
 # --------------------------------------------------------------------------- child side
-def box_width(n: int, area_fraction: float) -> float:
-    return math.sqrt(n * MEAN_DISK_AREA / area_fraction)
-
-
-def box_overrides(n: int, area_fraction: float) -> list[str]:
-    """The benchmark box: N disks at ``area_fraction`` in a square-ish box, an endless run from t = 0."""
-    return ['scene="box"', f"particles.n={n}", f"box.width={box_width(n, area_fraction)!r}",
-            f"box.area_fraction={area_fraction}", "run.total_time=1e6", "run.discard_time=0"]
-
-
-def box_simulation(n: int, area_fraction: float, overrides: list[str], general: bool = False):
-    """The benchmark box as a :class:`hopperhet.simulation.Simulation` (Taichi started, one thread)."""
-    from hopperhet.config import SimulationConfig
-    from hopperhet.runtime import ensure_taichi
-    from hopperhet.simulation import Simulation
-
-    ensure_taichi(1)
-    cfg = SimulationConfig().with_overrides([*box_overrides(n, area_fraction), *overrides])
-    return Simulation(cfg, general=general)
-
-
-def warm_up(e, warmup_time: float, max_events: float = math.inf) -> tuple[int, float]:
-    """Run engine ``e`` to ``warmup_time`` (at most ``max_events``), synchronise and prepare
-    there; returns (events run, time reached)."""
-    warm = 0
-    while warm < max_events:
-        want = int(min(1_000_000, max_events - warm))
-        got = e.run(warmup_time, want)
-        warm += got
-        if got < want:  # reached warmup_time
-            break
-    t = float(e.clock[None])
-    e.synchronise(t)
-    e.prepare(t)
-    return warm, t
-
-
 def _delta(c1: dict, c0: dict) -> dict:
     return {k: c1[k] - c0[k] for k in c1}
 
@@ -202,7 +119,7 @@ def run_child(case: dict, *, cache: str | None = None, timeout: float = 1800.0, 
     env = dict(os.environ, HOPPERHET_THREADS="1")
     if cache is not None:
         env["HOPPERHET_TI_CACHE"] = cache
-    p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", json.dumps(case)], env=env,
+    p = subprocess.run(module_command("bench_engine", "--child", json.dumps(case)), env=env,
                        capture_output=True, text=True, timeout=timeout, cwd=str(ROOT))
     lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
     if p.returncode != 0 or not lines:

@@ -1,7 +1,7 @@
 """Run time against error: how long must a hopper run be, and how finely must it be sampled?
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_error.py            # full form (~15 CPU minutes)
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_error.py --quick    # CI form (N = 300, < 1 min)
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_error            # full form (~15 CPU minutes)
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_error --quick    # CI form (N = 300, < 1 min)
     options: --workdir DIR (run files, re-used)  --vf 2.05  --discard 50  --seeds 1,2,3,4,5
              --lengths 25,50,100,200  --dt-snaps 0.01,0.02,0.05,0.1,0.2,0.5  --fine-length 100
              --fine-seed 100  --origin-spacing 1.0  --region reference|file|x0,x1,y0,y1
@@ -73,6 +73,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import common
 from hopperhet.io.jsonable import to_jsonable
 
 HERE = Path(__file__).resolve().parent
@@ -106,19 +107,12 @@ def _multiple(a: float, b: float) -> int | None:
 
 
 def machine_info(threads: int) -> dict:
-    """CPU model, cores, load, software versions, source revision and date (bench_engine's record)."""
-    from importlib import metadata
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from bench_engine import machine_info as engine_machine_info
-
-    info = engine_machine_info()
+    """CPU model, cores, load, software versions, source revision and date (the engine benchmark's
+    record, :func:`benchmarks.common.machine_info`, with the thread count and matplotlib's version)."""
+    info = common.machine_info()
     info["machine"]["threads"] = threads
     info["threads"] = threads
-    try:
-        info["versions"]["matplotlib"] = metadata.version("matplotlib")
-    except metadata.PackageNotFoundError:
-        info["versions"]["matplotlib"] = None
+    info["versions"].update(common.package_versions(("matplotlib",)))
     return info
 
 
@@ -787,7 +781,7 @@ def main(argv=None) -> dict:
                       + (f" (v_f = {p['vf']:g} from the shipped calibration)" if p.get("vf") is not None else "")
                       + f", run.discard_time = {p['discard']:g}, other parameters the paper's"),
         "form": "quick" if args.quick else "full",
-        "command": "HOPPERHET_THREADS={} {} benchmarks/bench_error.py {}".format(
+        "command": "HOPPERHET_THREADS={} {} -m benchmarks.bench_error {}".format(
             threads, sys.executable, " ".join(sys.argv[1:] if argv is None else argv)).rstrip(),
         "parameters": p, "scene_overrides": scene, "workdir": str(workdir),
         "seeds": {"fine": p["fine_seed"], "run_length": p["seeds"]},

@@ -1,7 +1,7 @@
 """Benchmark of the paper's hopper runs: N = 1000, T = 1000 (first 500 discarded), at v_f = 0.45, 1.13, 2.05.
 
-    /tmp/venv/bin/python benchmarks/bench_hopper.py [--time 1000] [--discard T/2] [--vf 0.45,1.13,2.05]
-                                                    [--threads 1] [--keep DIR] [-o RESULTS.json]
+    python -m benchmarks.bench_hopper [--time 1000] [--discard T/2] [--vf 0.45,1.13,2.05]
+                                      [--threads 1] [--keep DIR] [-o RESULTS.json]
 
 Each run is a fresh child process (its own Taichi runtime, so peak memory is its own):
 
@@ -29,6 +29,8 @@ import subprocess
 import sys
 import tempfile
 import time
+
+from benchmarks.common import ROOT, module_command
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -92,16 +94,17 @@ def main(argv=None) -> int:
     targets = [float(v) for v in args.vf.replace(",", " ").split()]
     out = args.output or os.path.join(HERE, "results", "hopper.json" if args.time == 1000.0
                                       else f"hopper_T{args.time:g}.json")
-    folder = args.keep or tempfile.mkdtemp(prefix="bench_hopper_")
+    # absolute: the children run in ROOT
+    folder = os.path.abspath(args.keep) if args.keep else tempfile.mkdtemp(prefix="bench_hopper_")
     os.makedirs(folder, exist_ok=True)
     runs = []
     for vf in targets:
         path = os.path.join(folder, f"hopper_vf{vf:g}.h5")
-        cmd = [sys.executable, os.path.abspath(__file__), "--child", str(vf), path, "--time", str(args.time),
-               "--discard", str(discard)] + (["--threads", str(args.threads)] if args.threads else [])
+        cmd = module_command("bench_hopper", "--child", vf, path, "--time", args.time, "--discard", discard,
+                             *(["--threads", args.threads] if args.threads else []))
         load = os.getloadavg()
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=str(ROOT))
         if proc.returncode != 0:
             runs.append({"v_f_target": vf, "error": proc.stderr[-2000:]})
             print(f"v_f = {vf:g}: failed\n{proc.stderr[-2000:]}", file=sys.stderr)

@@ -1,7 +1,7 @@
 """Benchmark of the run file's per-synchronisation cost: a frame, and a checkpoint.
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_io.py [--sizes 1000,10000] [--syncs 400]
-                                                                    [--out benchmarks/results/io.json]
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_io [--sizes 1000,10000] [--syncs 400]
+                                                      [--out benchmarks/results/io.json]
 
 For each N the box scene is built (N disks at area fraction 0.7), a run file is created the
 way ``run_simulation`` creates it, and the writer (``hopperhet.simulation._Runner``) is
@@ -28,10 +28,9 @@ import tempfile
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+from benchmarks.common import box_overrides, machine_info
 
-from bench_engine import box_overrides, machine_info  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 
 def measure(n: int, syncs: int, folder: str) -> dict:

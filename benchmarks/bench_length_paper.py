@@ -1,6 +1,6 @@
 """Statistical error against recorded run length, on paper-length runs at every flow velocity.
 
-    HOPPERHET_THREADS=1 python benchmarks/bench_length_paper.py RUN.h5 [RUN.h5 ...]
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_length_paper RUN.h5 [RUN.h5 ...]
         [--lengths 62.5,125,250,500] [--output benchmarks/results/error_paper_length.json] [--no-plot]
 
 The run-length part of ``bench_error.py`` (its :func:`bench_error.length_study`), applied to
@@ -31,12 +31,10 @@ import sys
 import time
 from pathlib import Path
 
+from benchmarks import bench_error  # the run-length study and its helpers
+from hopperhet.io.jsonable import to_jsonable
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-import bench_error  # noqa: E402  (the run-length study and its helpers)
-
-from hopperhet.io.jsonable import to_jsonable  # noqa: E402
 
 
 def describe(path: Path) -> dict:
@@ -114,8 +112,8 @@ def main(argv=None) -> dict:
                 sys.exit(f"--lengths: {T:g} is not a multiple of {r['path']}'s dt_snap = {r['dt_snap']:g}")
     threads = ensure_taichi(args.threads)
     record = {"benchmark": "hopperhet statistical error against recorded run length, paper-length runs",
-              "command": " ".join(["python", "benchmarks/bench_length_paper.py", *(sys.argv[1:] if argv is None
-                                                                                 else map(str, argv))]),
+              "command": " ".join(["python", "-m", "benchmarks.bench_length_paper",
+                                   *(sys.argv[1:] if argv is None else map(str, argv))]),
               **bench_error.machine_info(threads), "lengths": args.lengths, "groups": []}
     t0 = time.perf_counter()
     for opening in sorted({r["opening"] for r in runs}):

@@ -1,6 +1,6 @@
 """How many sampled shuffles the permutation null needs, and on how many origins.
 
-    python benchmarks/bench_null.py [--run RUN.h5] [--threads N] [--output results/null.json]
+    python -m benchmarks.bench_null [--run RUN.h5] [--threads N] [--output results/null.json]
 
 The null's mean is exact (hopperhet.analysis.null); the shuffles only estimate its spread
 sd_null(r), which enters the significance test of r_c beside the jackknife error of

@@ -1,7 +1,7 @@
 """How much the order of the disks in memory costs: the same state, its disks renumbered three ways.
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_order.py [--sizes 1000,100000] [--events 2e6]
-                                                                       [--repeats 2] [--out PATH]
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_order [--sizes 1000,100000] [--events 2e6]
+                                                         [--repeats 2] [--out PATH]
 
 The box of ``bench_engine.py`` (area fraction 0.7, gravity 1, mu = 0.8, mu_wall = 0.5) is warmed
 up to t = 0.5 and synchronised; then its disks are renumbered by a permutation of
@@ -29,15 +29,14 @@ import json
 import math
 import statistics
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.common import INELASTIC_GRAVITY, ROOT, box_simulation, machine_info, module_command, warm_up
+
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-from bench_engine import INELASTIC_GRAVITY, box_simulation, machine_info, warm_up  # noqa: E402
 
 ORDERS = ("placement", "hilbert", "random")
 
@@ -113,8 +112,8 @@ def main(argv=None) -> int:
         runs = {o: [] for o in ORDERS}
         for _ in range(args.repeats):
             for o in ORDERS:
-                p = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", o, str(n),
-                                    str(int(args.events))], capture_output=True, text=True, cwd=str(HERE.parent))
+                p = subprocess.run(module_command("bench_order", "--child", o, n, int(args.events)),
+                                   capture_output=True, text=True, cwd=str(ROOT))
                 lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
                 if p.returncode != 0 or not lines:
                     raise RuntimeError(f"child {o} N = {n}: exit {p.returncode}\n{p.stderr[-3000:]}")

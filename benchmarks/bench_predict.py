@@ -1,7 +1,7 @@
 """Where the time of an event goes as N grows: one prediction and one calendar update, cache-warm and cold.
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_predict.py [--sizes 1000,10000,100000]
-                                                                         [--count 200000] [--out PATH]
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_predict [--sizes 1000,10000,100000]
+                                                           [--count 200000] [--out PATH]
 
 For each N the benchmark's box (area fraction 0.7, gravity, mu = 0.8; as ``bench_engine.py``)
 is run to t = 0.5 and synchronised; then :meth:`EventEngine.repredict` re-predicts ``--count``
@@ -29,10 +29,9 @@ import sys
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+from benchmarks.common import ROOT, box_simulation, machine_info, module_command, warm_up
 
-from bench_engine import box_simulation, machine_info, warm_up  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 
 def child(n: int, count: int) -> dict:
@@ -71,8 +70,9 @@ def main(argv=None) -> int:
         return 0
     rows = []
     for n in (int(s) for s in args.sizes.split(",")):
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(n), "--count", str(args.count)]
-        proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, HOPPERHET_THREADS="1"))
+        cmd = module_command("bench_predict", "--child", n, "--count", args.count)
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, HOPPERHET_THREADS="1"),
+                              cwd=str(ROOT))
         if proc.returncode != 0:
             print(proc.stderr[-3000:], file=sys.stderr)
             return 1

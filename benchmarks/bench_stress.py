@@ -1,7 +1,7 @@
 """Stress benchmark: run every case of tests/test_stress.py in its full form and record what happened.
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_stress.py [--size full|short] [--case NAME ...]
-                                                                        [--out benchmarks/results/stress.json]
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_stress [--size full|short] [--case NAME ...]
+                                                          [--out benchmarks/results/stress.json]
 
 The cases (and the driver that runs them in bounded batches) live in ``tests/test_stress.py``,
 which this script loads by path, so the test suite and the benchmark can never drift apart.
@@ -23,8 +23,9 @@ import time
 import traceback
 from pathlib import Path
 
+from benchmarks.common import ROOT, machine_info  # the same machine/version record as the engine benchmark
+
 HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
 
 
 def load_cases():
@@ -42,8 +43,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     os.environ.setdefault("HOPPERHET_THREADS", "1")
-    from bench_engine import machine_info  # same machine/version record as the engine benchmark
-
     stress = load_cases()
     names = args.case or list(stress.CASES)
     unknown = [n for n in names if n not in stress.CASES]
@@ -83,5 +82,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(HERE))
     raise SystemExit(main())

@@ -1,7 +1,7 @@
 """Benchmark of what a synchronisation costs in the paper's hopper, serialized against parallel loops.
 
-    HOPPERHET_THREADS=1 /tmp/venv/bin/python benchmarks/bench_sync.py [--vf 1.13] [--warm 30] [--syncs 200]
-                                                                      [--out benchmarks/results/sync.json]
+    HOPPERHET_THREADS=1 python -m benchmarks.bench_sync [--vf 1.13] [--warm 30] [--syncs 200]
+                                                        [--out benchmarks/results/sync.json]
 
 The paper's hopper (N = 1000, opening for ``--vf`` from the shipped table) is run from the
 start to t = ``--warm`` (filled and flowing), then ``--syncs`` synchronisations of the run
@@ -31,10 +31,9 @@ import tempfile
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+from benchmarks.common import POPPED, ROOT, machine_info, module_command
 
-from bench_engine import POPPED, machine_info  # noqa: E402
+HERE = Path(__file__).resolve().parent
 
 PHASES = ("events", "synchronise", "record", "prepare")
 
@@ -122,9 +121,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="bench_sync_") as folder:
         for mode in args.modes.split(","):
             env = dict(os.environ, HOPPERHET_SYNC_LOOPS=mode)
-            cmd = [sys.executable, str(Path(__file__).resolve()), "--child", folder, "--vf", str(args.vf),
-                   "--warm", str(args.warm), "--syncs", str(args.syncs)]
-            proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+            cmd = module_command("bench_sync", "--child", folder, "--vf", args.vf, "--warm", args.warm,
+                                 "--syncs", args.syncs)
+            proc = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=str(ROOT))
             if proc.returncode != 0:
                 print(proc.stderr[-3000:], file=sys.stderr)
                 return 1

@@ -1,6 +1,6 @@
 """Do two run files hold the same trajectory, bit for bit?
 
-    python benchmarks/same_trajectory.py A.h5 B.h5
+    python -m benchmarks.same_trajectory A.h5 B.h5
 
 Compares every dataset under /particles and /observables (positions, velocities, per-disk
 and scene observables, with their step and time arrays) by dtype, shape and bytes, and lists
@@ -10,6 +10,7 @@ an engine change left the paper's trajectories as they were (README, "The paper'
 """
 from __future__ import annotations
 
+import argparse
 import difflib
 import sys
 
@@ -32,7 +33,11 @@ def config_text(path: str) -> str:
 
 
 def main(argv=None) -> int:
-    a_path, b_path = (argv or sys.argv[1:])[:2]
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("a", metavar="A.h5")
+    ap.add_argument("b", metavar="B.h5")
+    args = ap.parse_args(argv)
+    a_path, b_path = args.a, args.b
     a, b = datasets(a_path), datasets(b_path)
     differ = sorted(k for k in set(a) | set(b)
                     if k not in a or k not in b or a[k].dtype != b[k].dtype or a[k].shape != b[k].shape

@@ -1,30 +1,20 @@
 """benchmarks/bench_error.py in its quick form: the tables are complete, the errors are sane, and a
 second call re-uses the run files."""
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import pytest
 
-BENCH = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_error.py"
-
-
-def _load():
-    spec = importlib.util.spec_from_file_location("bench_error", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from benchmarks import bench_error
 
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    bench = _load()
     tmp = tmp_path_factory.mktemp("bench_error")
     args = ["--quick", "--quiet", "--workdir", str(tmp / "runs"), "--output", str(tmp / "error.json")]
-    first = bench.main(args)
-    second = bench.main(args + ["--no-plot"])
-    return {"bench": bench, "tmp": tmp, "first": first, "second": second}
+    first = bench_error.main(args)
+    second = bench_error.main(args + ["--no-plot"])
+    return {"bench": bench_error, "tmp": tmp, "first": first, "second": second}
 
 
 def _finite(v):

@@ -62,8 +62,8 @@ def test_run_length_benchmark_on_the_chains_runs(short_chain, tmp_path):
     assert done.returncode == 0
     out = tmp_path / "length.json"
     runs = [str(work / "runs" / f"{stem}.h5") for stem in STEMS]
-    bench = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_length_paper.py"), *runs,
-                            "--lengths", "10,20", "--output", str(out)], env=ENV, cwd=tempfile.gettempdir(),
+    bench = subprocess.run([sys.executable, "-m", "benchmarks.bench_length_paper", *runs,
+                            "--lengths", "10,20", "--output", str(out)], env=ENV, cwd=str(REPO),
                            capture_output=True, text=True, timeout=CHAIN_TIMEOUT_S)
     assert bench.returncode == 0, bench.stderr[-3000:]
     record = json.loads(out.read_text())
@@ -76,9 +76,9 @@ def test_run_length_benchmark_on_the_chains_runs(short_chain, tmp_path):
         assert [r["length"] for r in rows] == [10.0, 20.0] and all(r["n_runs"] == 2 for r in rows)
         assert g["study"]["per_run"][0]["frames"] == 201  # T = 10 at dt_snap = 0.05
     # a length beyond the record is refused with the file named
-    bad = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_length_paper.py"), runs[0],
+    bad = subprocess.run([sys.executable, "-m", "benchmarks.bench_length_paper", runs[0],
                           "--lengths", "40", "--output", str(tmp_path / "bad.json")], env=ENV,
-                         cwd=tempfile.gettempdir(), capture_output=True, text=True, timeout=120)
+                         cwd=str(REPO), capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "longer than" in bad.stderr and "D6_seed1.h5" in bad.stderr
 
 
