@@ -106,6 +106,11 @@ def test_rebin_density_keeps_the_distribution():
 
 
 # ----------------------------------------------------------------------------- figures
+#: Clipped or unreadably small text in any figure fails the figure tests.
+LAYOUT_IS_AN_ERROR = pytest.mark.filterwarnings("error::hopperhet.figures.common.FigureLayoutWarning")
+
+
+@LAYOUT_IS_AN_ERROR
 @pytest.mark.parametrize("name", list(FIGURES))
 def test_each_figure_writes_png_pdf_data_and_caption(name, results, tmp_path):
     paths = FIGURES[name](results, tmp_path)
@@ -117,6 +122,7 @@ def test_each_figure_writes_png_pdf_data_and_caption(name, results, tmp_path):
         assert ("3 v_f groups" if name in ("fig4", "fig5", "scaling") else "1 v_f group") in text
 
 
+@LAYOUT_IS_AN_ERROR
 def test_a_single_run_still_makes_every_figure_and_says_what_is_missing(results, tmp_path, capsys):
     seen = []
     written = make_figures(results[2:3], tmp_path, progress=lambda n, f: seen.append((n, f)))
@@ -129,10 +135,31 @@ def test_a_single_run_still_makes_every_figure_and_says_what_is_missing(results,
     assert f"only {valid} v_f with a valid r_c" in fig4
     assert valid or "r_c not measured" in fig4  # and why, run by run
     assert "one v_f only" in (tmp_path / "fig5.caption.txt").read_text()
+    with np.load(tmp_path / "fig5.data.npz") as fig5:  # no panel (c) repeating (b)'s flow velocity
+        assert "b_all" in fig5.files and not any(k.startswith("c_") for k in fig5.files)
     assert "cannot be read" in (tmp_path / "scaling.caption.txt").read_text()
     assert capsys.readouterr().out == ""  # the library never prints
     with pytest.raises(FileExistsError):
         make_figures(results[2:3], tmp_path, only=["fig4"])
+
+
+def test_layout_check_finds_clipped_and_tiny_text():
+    from hopperhet.figures.common import MIN_PRINTED_POINTS, PRINT_WIDTH, layout_problems, new_figure
+
+    fig = new_figure((PRINT_WIDTH, 3.0))
+    ax = fig.add_subplot()
+    ax.set_xlabel("x / $d_s$")
+    assert layout_problems(fig) == []
+    ax.text(1.05, 0.5, "beyond the right edge", transform=fig.transFigure)
+    ax.set_title("tiny", fontsize=MIN_PRINTED_POINTS - 0.5)
+    problems = layout_problems(fig)
+    assert len(problems) == 2
+    assert "beyond the right edge" in problems[0] and "outside the canvas" in problems[0]
+    assert "'tiny'" in problems[1] and "pt when printed" in problems[1]
+    # a figure twice the print width is shrunk: its 10 pt text prints at 5 pt
+    wide = new_figure((2 * PRINT_WIDTH, 3.0))
+    wide.add_subplot().set_xlabel("x", fontsize=10)
+    assert any("'x' is 5.0 pt" in p for p in layout_problems(wide))
 
 
 def test_a_run_without_flow_or_peak_is_drawn_anyway(tmp_path):

@@ -19,6 +19,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -32,6 +33,14 @@ VF_TOLERANCE = 0.10
 #: Suffixes of the files one figure writes.
 FIGURE_SUFFIXES = (".png", ".pdf", ".data.npz", ".caption.txt")
 PNG_DPI = 150
+#: Axis-label units (lengths are in small-disk diameters, written "/ $d_s$"): times in
+#: sqrt(d_s / g), speeds in sqrt(g d_s).
+TIME_UNIT = r"$\sqrt{d_s/g}$"
+SPEED_UNIT = r"$\sqrt{g d_s}$"
+#: A figure is printed at most this wide (inches: a two-column journal page), scaled down if wider.
+PRINT_WIDTH = 7.0
+#: The smallest legible type once printed (points).
+MIN_PRINTED_POINTS = 6.0
 
 
 # ----------------------------------------------------------------------------- groups of runs
@@ -295,6 +304,53 @@ def new_figure(figsize: tuple[float, float]):
     return Figure(figsize=figsize, layout="constrained")
 
 
+class FigureLayoutWarning(UserWarning):
+    """A figure has text outside its canvas or too small to read once printed."""
+
+
+def layout_problems(fig) -> list[str]:
+    """What is wrong with the drawn layout of ``fig``: every visible, non-empty text that
+    reaches outside the canvas (beyond half a pixel), and every text smaller than
+    :data:`MIN_PRINTED_POINTS` once the figure is printed :data:`PRINT_WIDTH` wide (or at
+    its own width when narrower).  Empty when the figure is fine."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Text
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    renderer = canvas.get_renderer()
+    drawn: list[Text] = []  # the texts really drawn (tick labels outside the view limits are not)
+    draw_text = renderer.draw_text
+
+    def recording_draw_text(gc, x, y, s, prop, angle, ismath=False, mtext=None):
+        if mtext is not None:
+            drawn.append(mtext)
+        return draw_text(gc, x, y, s, prop, angle, ismath=ismath, mtext=mtext)
+
+    renderer.draw_text = recording_draw_text
+    try:
+        fig.draw(renderer)
+    finally:
+        del renderer.draw_text
+    width, height = fig.bbox.width, fig.bbox.height
+    scale = min(1.0, PRINT_WIDTH / fig.get_figwidth())
+    problems = []
+    for text in dict.fromkeys(drawn):
+        if not text.get_text().strip():
+            continue
+        box = text.get_window_extent(renderer)
+        if box.width == 0 and box.height == 0:
+            continue
+        label = text.get_text().strip().replace("\n", " ")[:40]
+        if box.x0 < -0.5 or box.y0 < -0.5 or box.x1 > width + 0.5 or box.y1 > height + 0.5:
+            problems.append(f"text {label!r} reaches outside the canvas ({box.x0:.0f}, {box.y0:.0f}, "
+                            f"{box.x1:.0f}, {box.y1:.0f} px; canvas {width:.0f} x {height:.0f})")
+        printed = text.get_fontsize() * scale
+        if printed < MIN_PRINTED_POINTS - 1e-9:
+            problems.append(f"text {label!r} is {printed:.1f} pt when printed {fig.get_figwidth() * scale:.3g} in "
+                            f"wide (at least {MIN_PRINTED_POINTS:g} pt)")
+    return problems
+
+
 def figure_paths(outdir: str | os.PathLike, name: str, suffixes: Sequence[str] = FIGURE_SUFFIXES) -> list[Path]:
     return [Path(outdir) / f"{name}{s}" for s in suffixes]
 
@@ -341,7 +397,12 @@ def write_caption(path: Path, text: str) -> None:
 
 def save_figure(fig, outdir: str | os.PathLike, name: str, data: dict[str, Any], caption_text: str) -> list[Path]:
     """Write NAME.png, NAME.pdf, NAME.data.npz and NAME.caption.txt into ``outdir`` (created
-    when missing; existing files of these names are replaced, nothing else is touched)."""
+    when missing; existing files of these names are replaced, nothing else is touched).
+
+    A :class:`FigureLayoutWarning` names each of :func:`layout_problems` (clipped or
+    unreadably small text); the files are written anyway."""
+    for problem in layout_problems(fig):
+        warnings.warn(f"{name}: {problem}", FigureLayoutWarning, stacklevel=2)
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     png, pdf, npz, txt = figure_paths(outdir, name)

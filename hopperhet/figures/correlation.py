@@ -17,7 +17,7 @@ import numpy as np
 
 from ..analysis.results import AnalysisResult
 from ..analysis.uncertainty import combine_runs
-from .common import caption, group_by_vf, group_colors, mean_sem, new_figure, on_grid, save_figure
+from .common import SPEED_UNIT, caption, group_by_vf, group_colors, mean_sem, new_figure, on_grid, save_figure
 
 
 def xi_curve(group) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
@@ -78,7 +78,7 @@ def make_fig4(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     groups = group_by_vf(results)
     notes: list[str] = []
     colours = group_colors(len(groups))
-    fig = new_figure((10.0, 6.6))
+    fig = new_figure((7.0, 5.2))
     grid = fig.add_gridspec(2, 2, height_ratios=(3.0, 1.2), hspace=0.08, wspace=0.28)
     ax = fig.add_subplot(grid[0, 0])
     ax_ex = fig.add_subplot(grid[0, 1], sharex=ax)
@@ -155,7 +155,7 @@ def make_fig4(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     finite = np.isfinite(table[:, 0]) & np.isfinite(table[:, 2])
     inset.errorbar(table[finite, 0], table[finite, 2], xerr=np.nan_to_num(table[finite, 1]),
                    yerr=np.nan_to_num(table[finite, 3]), marker="s", ms=4, color="k", lw=1, capsize=2)
-    inset.set_xlabel(r"$v_f$ / $\sqrt{g d_s}$", fontsize=8, labelpad=1)
+    inset.set_xlabel(r"$v_f$ / " + SPEED_UNIT, fontsize=8, labelpad=1)
     inset.set_ylabel(r"$r_c$ / $d_s$", fontsize=8, labelpad=1)
     inset.tick_params(labelsize=7)
     if finite.sum() < 2:

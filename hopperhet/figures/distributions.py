@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from ..analysis.results import AnalysisResult
-from .common import caption, group_by_vf, mean_sem, nearest_index, new_figure, pick_group, save_figure
+from .common import TIME_UNIT, caption, group_by_vf, mean_sem, nearest_index, new_figure, pick_group, save_figure
 
 L_TARGETS = (1.0, 2.0, 5.0, 10.0)
 R_TARGETS = (0.1, 0.4, 0.7, 1.0)
@@ -98,7 +98,7 @@ def make_fig3(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     if group.n_runs == 1:
         notes.append("one run at this v_f: no error bands")
 
-    fig = new_figure((10, 4.2))
+    fig = new_figure((7.0, 3.2))
     ax_a, ax_b = fig.subplots(1, 2, sharey=True)
     from matplotlib import colormaps
 
@@ -122,7 +122,7 @@ def make_fig3(results: Sequence[AnalysisResult], outdir) -> list[Path]:
         low = np.concatenate(positive) if positive else np.zeros(0)
         if low.size:
             ax.set_ylim(0.5 * low.min(), 2.0 * low.max())
-        ax.set_xlabel(r"$\tau_R(r, l) - \overline{\tau_R}$")
+        ax.set_xlabel(r"$\tau_R(r, l) - \overline{\tau_R}$ / " + TIME_UNIT)
         ax.legend(fontsize=8, frameon=False)
     ax_a.set_ylabel(r"$P(\tau_R(r, l) - \overline{\tau_R})$")
     ax_a.set_title(f"(a) $r = {r_grid[i_rc]:.2f}$ ($\\approx r_c$), {group.label}", fontsize=9)

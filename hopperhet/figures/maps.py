@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from ..analysis.results import AnalysisResult
-from .common import VfGroup, caption, group_by_vf, nearest_index, new_figure, pick_group, save_figure
+from .common import TIME_UNIT, VfGroup, caption, group_by_vf, nearest_index, new_figure, pick_group, save_figure
 
 LIGHT, DARK, CENSORED = "#ffffff", "#262626", "#a0a0a0"
 #: r values of the maps (None: r_c).
@@ -143,7 +143,7 @@ def make_fig1(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     palette = {1: LIGHT, 0: DARK, -1: CENSORED}
     where = f"at {group.text}, {_time_of_map(res)}"
 
-    fig = new_figure((3.2 * len(cols), 4.4))
+    fig = new_figure((2.3 * len(cols), 3.6))
     axes = fig.subplots(1, len(cols), sharey=True)
     for k, ax in enumerate(np.atleast_1d(axes)):
         draw_disks(ax, pos, diam, [palette[int(v)] for v in classes[:, k]], res.region)
@@ -162,7 +162,7 @@ def make_fig1(results: Sequence[AnalysisResult], outdir) -> list[Path]:
             "the record ended, before moving r). fig1_colour shows log10 tau_R^i on a continuous scale.")
     paths = save_figure(fig, outdir, "fig1", data, caption(title, desc, [group], notes))
 
-    fig = new_figure((3.4 * len(cols), 4.2))
+    fig = new_figure((2.4 * len(cols), 3.5))
     axes = fig.subplots(1, len(cols), sharey=True)
     cmap = colormaps["viridis"]
     for k, ax in enumerate(np.atleast_1d(axes)):
@@ -176,7 +176,7 @@ def make_fig1(results: Sequence[AnalysisResult], outdir) -> list[Path]:
         from matplotlib.cm import ScalarMappable
 
         bar = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.8)
-        bar.set_label(r"$\tau_R^i(r)$", fontsize=8)
+        bar.set_label(r"$\tau_R^i(r)$ / " + TIME_UNIT, fontsize=8)
         bar.ax.tick_params(which="both", labelsize=7)
     np.atleast_1d(axes)[0].set_ylabel("$y$ / $d_s$", fontsize=8)
     fig.suptitle(rf"Relaxation time $\tau_R^i(r)$ {_where_tex(group, res)} (continuous scale)", fontsize=9)
@@ -209,7 +209,7 @@ def make_fig2(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     if not np.allclose(sorted(map_l), [1, 2, 5, 10]):
         notes.append(f"the results hold maps for l = {', '.join(f'{v:g}' for v in map_l)} (paper: 1, 2, 5, 10)")
 
-    fig = new_figure((2.5 * n_l + 0.4, 3.1 * len(rows) + 0.4))
+    fig = new_figure((1.7 * n_l + 0.3, 2.3 * len(rows) + 0.4))
     axes = np.asarray(fig.subplots(len(rows), n_l, sharex=True, sharey=True)).reshape(len(rows), n_l)
     for i in range(len(rows)):
         for j in range(n_l):

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..analysis.fits import fit_power_law
 from ..analysis.results import AnalysisResult
-from .common import (VfGroup, caption, group_by_vf, group_colors, mean_sem, new_figure, on_grid, pick_group,
+from .common import (TIME_UNIT, VfGroup, caption, group_by_vf, group_colors, mean_sem, new_figure, on_grid, pick_group,
                      save_figure, scalar_mean_sem)
 
 SUBSETS = (("all", "all disks", "k"), ("fast", "fast", "#d62728"), ("slow", "slow", "#1f77b4"))
@@ -109,7 +109,7 @@ def _panel_subsets(ax, g: VfGroup, tag: str, data: dict, notes: list[str], *, sh
     rc = scalar_mean_sem([r.r_c for r in g.results])[0]
     if show_rc2 and math.isfinite(rc):
         ax.axhline(rc ** 2, color="0.3", ls="--", lw=0.9)
-        ax.text(0.62, rc ** 2, f"$r_c^2 = {rc ** 2:.3g}$", transform=ax.get_yaxis_transform(), fontsize=7,
+        ax.text(0.72, rc ** 2, f"$r_c^2 = {rc ** 2:.3g}$", transform=ax.get_yaxis_transform(), fontsize=7,
                 va="bottom", color="0.3")
     data.update({f"{tag}_v_f": g.v_f, f"{tag}_t_cross": tc, f"{tag}_r_c": rc})
     ax.legend(fontsize=8, frameon=False, loc="lower right")
@@ -117,7 +117,7 @@ def _panel_subsets(ax, g: VfGroup, tag: str, data: dict, notes: list[str], *, sh
 
     values = np.concatenate([np.asarray(r.tau_c_values, dtype=np.float64) for r in g.results])
     values = values[np.isfinite(values)]
-    inset = ax.inset_axes([0.1, 0.58, 0.38, 0.36])
+    inset = ax.inset_axes([0.3, 0.6, 0.4, 0.34])
     if values.size:
         density, edges = np.histogram(values, bins=30, density=True)
         inset.stairs(density, edges, color="k", lw=1)
@@ -129,7 +129,7 @@ def _panel_subsets(ax, g: VfGroup, tag: str, data: dict, notes: list[str], *, sh
             inset.axvline(tc, color="0.4", ls=":", lw=1)
     else:
         notes.append(f"({tag}) {g.text}: no uncensored tau_R^c, so the P(tau_R^c) inset is empty")
-    inset.set_xlabel(r"$\tau_R^c$", fontsize=7, labelpad=1)
+    inset.set_xlabel(r"$\tau_R^c$ / " + TIME_UNIT, fontsize=7, labelpad=1)
     inset.set_ylabel(r"$P(\tau_R^c)$", fontsize=7, labelpad=1)
     inset.tick_params(labelsize=6)
 
@@ -141,33 +141,36 @@ def make_fig5(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     slowest, middle, fastest = (pick_group(groups, w) for w in ("slowest", "middle", "fastest"))
     notes: list[str] = []
     pair = [fastest] if fastest is slowest else [fastest, slowest]
-    if len(pair) == 1:
-        notes.append(f"one v_f only ({slowest.text}): panel (a) shows one curve, and (b) and (c) show the same "
-                     "flow velocity")
+    subsets = [("b", middle, False), ("c", slowest, True)]
+    if middle is slowest:  # one v_f: (b) would repeat (c)
+        subsets = [("b", slowest, True)]
+        notes.append(f"one v_f only ({slowest.text}): panel (a) shows one curve, and (b) its fast and slow disks")
     elif middle is fastest or middle is slowest:
         notes.append(f"only {len(groups)} v_f groups: panel (b) shows {middle.text}, which is also in (a)")
     colours = group_colors(len(groups))
     colour_of = {id(g): c for g, c in zip(groups, colours)}
-    fig = new_figure((13, 4.4))
-    axes = fig.subplots(1, 3)
+    fig = new_figure((2.3 * (1 + len(subsets)), 3.0))
+    axes = fig.subplots(1, 1 + len(subsets))
     data: dict = {}
     _panel_a(axes[0], pair, [colour_of[id(g)] for g in pair], data, notes)
     axes[0].set_title("(a) all disks, " + " and ".join(g.label for g in pair), fontsize=9)
-    _panel_subsets(axes[1], middle, "b", data, notes, show_rc2=False)
-    _panel_subsets(axes[2], slowest, "c", data, notes, show_rc2=True)
+    for ax, (tag, group, show_rc2) in zip(axes[1:], subsets):
+        _panel_subsets(ax, group, tag, data, notes, show_rc2=show_rc2)
     for ax in axes:
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlabel(r"$t$")
+        ax.set_xlabel(r"$t$ / " + TIME_UNIT)
     axes[0].set_ylabel(r"$\langle \Delta r^2 \rangle$ / $d_s^2$")
     bands = _bands(slowest)
+    panels = "-".join(f"({tag})" for tag, _, _ in subsets)
+    which = " and ".join(f"({tag}) {group.text}" for tag, group, _ in subsets)
     title = "Figure 5. Mean squared displacement <dr^2> for varying v_f."
     desc = (f"(a) Mean squared displacement of the flow-subtracted displacements (average over the disks in A at "
             f"t0, then over t0; mean over runs, bands: standard error over runs) for "
             f"{' and '.join(g.text for g in pair)}, with power-law fits <dr^2> ~ t^alpha over the shaded windows "
-            "(dashed lines; exponents in the legend) and t_cross = L_y / v_f (dotted). (b)-(c) \"Slow\" disks "
+            f"(dashed lines; exponents in the legend) and t_cross = L_y / v_f (dotted). {panels} \"Slow\" disks "
             f"({bands['slow'][0]:.3g} t_cross <= tau_R^c <= {bands['slow'][1]:.3g} t_cross) and \"fast\" disks "
-            f"({bands['fast'][0]:.3g} - {bands['fast'][1]:.3g} t_cross) compared with all disks for (b) "
-            f"{middle.text} and (c) {slowest.text}; insets: P(tau_R^c) with t_cross (dotted) and the fast (red) "
-            "and slow (blue) bands; the dashed line in (c) is r_c^2. Log-log axes.")
+            f"({bands['fast'][0]:.3g} - {bands['fast'][1]:.3g} t_cross) compared with all disks for {which}; "
+            "insets: P(tau_R^c) with t_cross (dotted) and the fast (red) and slow (blue) bands; the dashed line in "
+            f"({subsets[-1][0]}) is r_c^2. Log-log axes.")
     return save_figure(fig, outdir, "fig5", data, caption(title, desc, groups, notes))

@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from ..analysis.results import AnalysisResult
-from .common import caption, group_by_vf, new_figure, save_figure, scalar_mean_sem
+from .common import SPEED_UNIT, caption, group_by_vf, new_figure, save_figure, scalar_mean_sem
 
 
 def make_scaling(results: Sequence[AnalysisResult], outdir) -> list[Path]:
@@ -44,7 +44,7 @@ def make_scaling(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     if ok.any():
         top = np.nanmax(table[ok, 2] + np.nan_to_num(table[ok, 3]))
         ax.set_ylim(0, 1.3 * max(top, np.nanmax(run_y[np.isfinite(run_y)], initial=0.0)))
-    ax.set_xlabel(r"$v_f$")
+    ax.set_xlabel(r"$v_f$ / " + SPEED_UNIT)
     ax.set_ylabel(r"$\langle \tau_R^c \rangle\, v_f$ / $d_s$")
     ax.legend(fontsize=8, frameon=False)
     ax.set_title(r"$\langle \tau_R^c \rangle v_f$ against $v_f$", fontsize=9)
