@@ -30,6 +30,11 @@ Modes:
   physically (200 disks do not fill the channel densely).
 * ``--paper``: the paper's protocol: N = 1000, total time 1000, the first 500 discarded,
   v_f = 0.45, 1.13 and 2.05 (``--vf``: D from the shipped calibration), seeds 1, 2, 3.
+  ``--paper --openings D1,D2,...`` runs the same protocol at these openings instead of
+  ``--vf`` (files ``D<D>_seed<S>.h5``): for example the calibration's own paper-length
+  openings, whose runs ``hopperhet calibrate`` already made (a run file of exactly the
+  sweep's configuration, copied or linked into ``DIR/runs`` under the sweep's name, is
+  skipped), with v_f measured rather than aimed at.
 
 Rerunning the chain redoes only what is missing: the sweep skips finished runs, and an
 analysis is skipped when its results file is newer than its run file.  ``--overwrite``
@@ -94,13 +99,24 @@ def hopperhet_command() -> list[str]:
     return [found] if found else [sys.executable, "-c", "from hopperhet.cli.app import main; main()"]
 
 
+def at_openings(mode: dict, openings: list[float]) -> dict:
+    """``mode`` with its flows set by the hopper openings ``openings`` (``--openings``) instead
+    of its own sweep option; the file stems are the sweep's names, ``D<D>``."""
+    from hopperhet.sweep import _name_value
+
+    if not openings or any(not (d > 0) for d in openings):
+        raise ValueError(f"--openings: positive hopper openings, got {openings}")
+    return dict(mode, sweep=("--openings", ",".join(f"{d:g}" for d in openings)),
+                flows=tuple(f"D{_name_value(float(f'{d:g}'))}" for d in openings))
+
+
 def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = False, movie_frames: int | None = None,
          hopperhet: list[str] | None = None, report: Path | None = None,
-         invoked_by: str | None = None) -> list[Step]:
+         invoked_by: str | None = None, openings: list[float] | None = None) -> list[Step]:
     """Every command of the chain in order (see the module docstring).  ``report`` is the
     report file (default ``workdir/REPORT.md``); ``invoked_by`` the chain's own command line,
-    written into the report."""
-    cfg = MODES[mode]
+    written into the report; ``openings`` replaces the mode's flows (:func:`at_openings`)."""
+    cfg = MODES[mode] if openings is None else at_openings(MODES[mode], openings)
     exe = list(hopperhet or hopperhet_command())
     again = ["--overwrite"] if overwrite else []
     runs, results, figures = workdir / "runs", workdir / "results", workdir / "figures"
@@ -167,11 +183,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--movie-frames", type=int, default=None, metavar="N",
                         help="frames of the movie (hopperhet figures' default when not given)")
     parser.add_argument("--report", type=Path, default=None, help="the report file (default: DIR/REPORT.md)")
+    parser.add_argument("--openings", default=None, metavar="D1,D2,...",
+                        help="with --paper: these hopper openings instead of --vf (e.g. the calibration's own)")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    openings = None
+    if args.openings is not None:
+        if args.mode != "paper":
+            parser.error("--openings: only with --paper (the short mode sweeps its own openings)")
+        try:
+            openings = [float(x) for x in args.openings.split(",")]
+            at_openings(MODES["paper"], openings)
+        except ValueError as err:
+            parser.error(f"--openings: a comma-separated list of positive openings, got {args.openings!r} ({err})")
     workdir = args.workdir or Path("out") / f"chain-{args.mode}"
     command = shlex.join(["python", "paper_figures/run_chain.py", *(sys.argv[1:] if argv is None else argv)])
     steps = plan(args.mode, workdir, overwrite=args.overwrite, movie=args.movie, movie_frames=args.movie_frames,
-                 report=args.report, invoked_by=command)
+                 report=args.report, invoked_by=command, openings=openings)
     return run(steps, dry_run=args.dry_run, overwrite=args.overwrite)
 
 

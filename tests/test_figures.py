@@ -258,6 +258,16 @@ def test_paper_figure_script_and_chain_dry_run(result_files, tmp_path):
     assert " sweep " in lines[0] and " --vf 0.45,1.13,2.05 --seeds 1,2,3 " in lines[0]
     assert "run.total_time=1000" in lines[0]
     assert sum(" analyze " in x and "vf1.13_seed" in x for x in lines) == 2 * 3
+    # the paper's protocol at given openings: the sweep's file names, no --vf
+    chain = [sys.executable, str(REPO / "paper_figures" / "run_chain.py"), "--dry-run", "--workdir", str(tmp_path / "d")]
+    at = subprocess.run(chain + ["--paper", "--openings", "5.07,9.033"], capture_output=True, text=True, timeout=60)
+    lines = at.stdout.splitlines()
+    assert at.returncode == 0 and len(lines) == 1 + 2 * 6 + 2 and "--vf" not in lines[0]
+    assert " --openings 5.07,9.033 --seeds 1,2,3 " in lines[0] and "run.total_time=1000" in lines[0]
+    assert lines[1].endswith("results/D5.07_seed1.h5") and lines[-2].count("results/D9.033_seed") == 3
+    for bad in (["--short", "--openings", "6"], ["--paper", "--openings", "5,-1"], ["--paper", "--openings", "x"]):
+        refused = subprocess.run(chain + bad, capture_output=True, text=True, timeout=60)
+        assert refused.returncode == 2 and "--openings" in refused.stderr and refused.stdout == ""
 
 
 def test_fig4_inset_and_legend_avoid_the_curves():
