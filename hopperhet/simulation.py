@@ -36,6 +36,11 @@ SCENE_OBSERVABLES = {
     "overlap": (np.float64, ()),  # deepest overlap at the snapshot (d_s; negative = none)
 }
 DISK_OBSERVABLES = {"collisions": np.int64, "present": np.int8, "reinsertions": np.int32}
+#: H5MD units of the observables that have one (hopperhet.io.h5md: d_s, m_s, t_g = sqrt(d_s / g)).
+OBSERVABLE_UNITS = {"energy": "m_s d_s+2 t_g-2", "overlap": "d_s"}
+#: Names of the columns of the vector observables.
+OBSERVABLE_COLUMNS = {"energy": ("kinetic", "potential", "dissipated"),
+                      "events": tuple(ev.NAMES.get(k, "none") for k in range(ev.N_COUNTS))}
 HISTORY = ("time", "exited", "reflected", "inserted", "queue", "kinetic", "potential", "dissipated",
            "overlap", "vy_region")
 
@@ -282,7 +287,8 @@ def _create_file(path, sim: Simulation, overwrite: bool, command_line):
     f = TrajectoryFile.create(
         path, species=sim.scene.species, diameter=sim.scene.diameter, mass=sim.scene.mass,
         box_lo=g.lo, box_hi=g.hi, config_toml=cfg.to_toml(), provenance=prov,
-        disk_observables=DISK_OBSERVABLES, scene_observables=SCENE_OBSERVABLES, overwrite=overwrite)
+        disk_observables=DISK_OBSERVABLES, scene_observables=SCENE_OBSERVABLES, units=OBSERVABLE_UNITS,
+        columns=OBSERVABLE_COLUMNS, overwrite=overwrite)
     if sim.scene.analysis_region is not None:
         region = np.asarray(sim.scene.analysis_region, dtype=np.float64)
         f.write_parameter_array("analysis_region", region)
@@ -464,7 +470,7 @@ def resume_simulation(output, *, extend_to: float | None = None, threads: int | 
         sim = Simulation(config, threads=threads)
         sim.restore(_state_from_checkpoint(arrays, attrs), k)
         sim.deepest = float(attrs.get("deepest", -math.inf))
-        f.set_text("config_toml", config.to_toml())
+        f.set_config(config.to_toml())
         import h5py  # noqa: F401  (history lives in /parameters)
 
         history = {name: list(np.asarray(f._h5["parameters"][f"history_{name}"][: k + 1])) for name in HISTORY}

@@ -59,7 +59,7 @@ def _read(path):
             "events": h5["observables/events/value"][()],
             "queue": h5["observables/queue/value"][()],
             "diameter": h5["particles/disks/diameter"][()],
-            "par": {k: h5["parameters"][k][()] for k in h5["parameters"]},
+            "par": {k: v[()] for k, v in h5["parameters"].items() if isinstance(v, h5py.Dataset)},
             "attrs": dict(h5["parameters"].attrs),
         }
 
@@ -198,6 +198,39 @@ def test_flow_analysis_is_stored_in_the_run_file(main_run):
 
 
 # --------------------------------------------------------------------------- clogging
+def test_run_file_describes_itself_to_an_h5md_reader(main_run):
+    """pyh5md (an H5MD reader that knows nothing of hopperhet) finds the disks' trajectory and
+    its units; the observables name their columns, the configuration is there key by key, and
+    the NaN convention for absent disks is stated and holds."""
+    pyh5md = pytest.importorskip("pyh5md")
+    cfg = main_run["config"]
+    with pyh5md.File(str(main_run["path"]), "r") as f:
+        disks = f.particles_group("disks")
+        position = pyh5md.element(disks, "position")
+        velocity = pyh5md.element(disks, "velocity")
+        assert position.element_type == "TimeElement" and position.value.shape[1:] == (N, 2)
+        assert position.value.attrs["unit"] == "d_s" and velocity.value.attrs["unit"] == "d_s t_g-1"
+        assert position.time.attrs["unit"] == "t_g"
+        assert np.allclose(np.diff(position.time[()]), cfg.run.dt_snap)
+        assert pyh5md.element(disks, "diameter").attrs["unit"] == "d_s"
+        assert pyh5md.element(disks, "mass").attrs["unit"] == "m_s"
+        energy = pyh5md.element(f["observables"], "energy")
+        assert list(energy.value.attrs["columns"]) == ["kinetic", "potential", "dissipated"]
+        assert energy.value.attrs["unit"] == "m_s d_s+2 t_g-2"
+        events = f["observables/events/value"]
+        assert list(events.attrs["columns"])[ev.PAIR] == "pair" and len(events.attrs["columns"]) == ev.N_COUNTS
+        config = f["parameters/config"]
+        assert config.attrs["scene"] == "hopper" and config["particles"].attrs["n"] == N
+        assert config["hopper"].attrs["opening"] == cfg.hopper.opening
+        assert config["run"].attrs["total_time"] == cfg.run.total_time
+        assert set(f["parameters/units"].attrs) == {"d_s", "m_s", "t_g"}
+        assert "NaN" in disks.attrs["absent"]
+        present = f["observables/disks/present/value"][()] != 0
+        pos = position.value[()]
+        np.testing.assert_array_equal(np.isnan(pos).any(axis=-1), ~present)  # NaN exactly where absent
+        assert np.isnan(pos[~present]).all() and np.isfinite(pos[present]).all()
+
+
 def test_narrow_opening_clogs_and_is_reported_promptly(tmp_path):
     """D below the smallest diameter: nothing leaves; ClogError after clog_time (simulated),
     with the file holding every snapshot up to the clog, within a bounded wall time."""

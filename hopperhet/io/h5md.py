@@ -4,13 +4,24 @@ Layout (read as-is by the analysis code)::
 
     /h5md                      attrs version = [1, 1]; groups author (attr name), creator (attrs name, version)
     /particles/disks/box       attrs dimension = 2, boundary = ["none", "none"]; datasets edges [2], lo [2], hi [2]
-    /particles/disks/position  step [F] i64, time [F] f64, value [F, N, 2] f64   (d_s units, time sqrt(d_s/g))
-    /particles/disks/velocity  step [F] i64, time [F] f64, value [F, N, 2] f64   (d_s / sqrt(d_s/g))
+    /particles/disks/position  step [F] i64, time [F] f64, value [F, N, 2] f64   (unit d_s; time unit t_g)
+    /particles/disks/velocity  step [F] i64, time [F] f64, value [F, N, 2] f64   (unit "d_s t_g-1")
     /particles/disks/species   [N] i32;  diameter [N] f64 (d_s);  mass [N] f64 (m_s)
     /observables/disks/<name>  step [F], time [F], value [F, N]        (per-disk observables)
     /observables/<name>        step [F], time [F], value [F] or [F, k] (scene observables)
     /parameters                attrs config_toml, provenance_json (str); datasets added by the caller
+    /parameters/config         the configuration once more, key by key: attrs of one group per section
+    /parameters/units          attrs d_s, m_s, t_g: what each unit symbol means
     /checkpoint                hopperhet-private restart slots a and b; attr current names the valid one
+
+Self-description.  Every ``value`` and ``time`` dataset, and the fixed diameter, mass and box
+datasets, carry an H5MD ``unit`` attribute (space-separated symbols with integer powers, as
+in H5MD's units module: ``d_s`` the small-disk diameter, ``m_s`` its mass, ``t_g`` =
+sqrt(d_s / g)); a dimensionless or counting value has none.  A ``value`` whose rows are named
+quantities (the energy terms, the event counters) has a ``columns`` attribute listing them.
+A disk that is not in the hopper (waiting for re-insertion: ``/observables/disks/present``
+is 0) has NaN position and velocity, as the ``absent`` attribute of /particles/disks says; so
+two identical files compare equal with ``np.array_equal(a, b, equal_nan=True)``.
 
 Crash safety.  The file uses the default (earliest) HDF5 file format and is flushed after every
 frame, so a process killed between frames leaves a file that any HDF5 reader opens, holding
@@ -53,6 +64,15 @@ _DISKS = "/particles/disks"
 _DISK_OBS = "/observables/disks"
 _SCENE_OBS = "/observables"
 _PARAMETERS = "/parameters"
+_CONFIG = "config"  # /parameters/config
+_RESERVED_PARAMETERS = (_CONFIG, "units")  # groups of /parameters, not names for parameter datasets
+#: The unit symbols of the ``unit`` attributes (written to /parameters/units).
+UNIT_SYMBOLS = {"d_s": "diameter of the small disks", "m_s": "mass of the small disks",
+                "t_g": "sqrt(d_s / g), g the gravitational acceleration"}
+TIME_UNIT = "t_g"
+#: The ``absent`` attribute of /particles/disks: how a disk outside the hopper is stored.
+ABSENT_DISKS = ("NaN: a disk that is not in the hopper (waiting for re-insertion; /observables/disks/present = 0) "
+                "has NaN position and velocity in that frame")
 _CHECKPOINT = "/checkpoint"
 
 
@@ -204,13 +224,19 @@ class _Series:
         self.dtype = group["value"].dtype
 
     @classmethod
-    def create(cls, parent: h5py.Group, name: str, dtype: np.dtype, frame_shape: tuple, gzip) -> "_Series":
+    def create(cls, parent: h5py.Group, name: str, dtype: np.dtype, frame_shape: tuple, gzip,
+               unit: str | None = None, columns: tuple[str, ...] | None = None) -> "_Series":
         group = parent.create_group(name)
         for key, kind in (("step", "i8"), ("time", "f8")):
             group.create_dataset(key, shape=(0,), maxshape=(None,), dtype=kind, chunks=(TIME_CHUNK,))
+        group["time"].attrs["unit"] = TIME_UNIT
         compression = {} if gzip is None else {"compression": "gzip", "compression_opts": gzip}
-        group.create_dataset("value", shape=(0,) + frame_shape, maxshape=(None,) + frame_shape,
-                             dtype=dtype, chunks=_value_chunks(frame_shape, dtype), **compression)
+        value = group.create_dataset("value", shape=(0,) + frame_shape, maxshape=(None,) + frame_shape,
+                                     dtype=dtype, chunks=_value_chunks(frame_shape, dtype), **compression)
+        if unit is not None:
+            value.attrs["unit"] = unit
+        if columns is not None:
+            value.attrs["columns"] = list(columns)
         return cls(group)
 
     def lengths(self) -> list[int]:
@@ -248,6 +274,7 @@ class TrajectoryFile:
     @classmethod
     def create(cls, path, *, species, diameter, mass, box_lo, box_hi, config_toml: str, provenance: dict,
                disk_observables: Mapping[str, object], scene_observables: Mapping[str, tuple] = {},
+               units: Mapping[str, str] = {}, columns: Mapping[str, tuple[str, ...]] = {},
                overwrite: bool = False, author: str = "hopperhet user", gzip: int | None = None,
                ) -> "TrajectoryFile":
         """Create a run file at ``path`` with no frames.
@@ -256,12 +283,16 @@ class TrajectoryFile:
         disk_observables maps a name to the dtype of its [F, N] value; scene_observables maps a
         name to (dtype, shape) of its per-frame value (shape () gives [F], (k,) gives [F, k]).
         provenance is a JSON-serialisable dict.  gzip is None (no compression) or a level 0-9.
+        units maps an observable's name to the H5MD unit of its value (see the module
+        docstring; none for a dimensionless one); columns maps a scene observable of shape
+        (k,) to the k names of its columns.
 
         An existing ``path`` is refused with FileExistsError, untouched, unless ``overwrite``.
         """
         layout = _Layout.build(species=species, diameter=diameter, mass=mass, box_lo=box_lo, box_hi=box_hi,
                                disk_observables=disk_observables, scene_observables=scene_observables,
-                               config_toml=config_toml, provenance=provenance, author=author, gzip=gzip)
+                               units=units, columns=columns, config_toml=config_toml, provenance=provenance,
+                               author=author, gzip=gzip)
         path = Path(path)
         refusal = f"{path} already exists; pass --overwrite to replace it"
         if not overwrite and os.path.lexists(path):
@@ -394,10 +425,17 @@ class TrajectoryFile:
         value = self._h5[_PARAMETERS].attrs[name]
         return value.decode("utf-8") if isinstance(value, bytes) else str(value)
 
+    def set_config(self, config_toml: str) -> None:
+        """(Re)write the configuration: the ``config_toml`` attribute of /parameters and its
+        key-by-key copy /parameters/config; then flush."""
+        self._require_open()
+        _write_config(self._h5[_PARAMETERS], config_toml)
+        self._h5.flush()
+
     def write_parameter_array(self, name: str, array) -> None:
         """Write ``array`` as dataset /parameters/<name>, replacing one already there; then flush."""
         self._require_open()
-        _check_name(name, "parameter")
+        _check_parameter_name(name)
         array = np.asarray(array)
         _numeric_dtype(array.dtype, f"parameter {name!r}")
         group = self._h5[_PARAMETERS]
@@ -418,7 +456,7 @@ class TrajectoryFile:
         self._require_open()
         ds = self._parameter_series.get(name)
         if ds is None:  # first call for this name on this open file: check or make the dataset
-            _check_name(name, "parameter")
+            _check_parameter_name(name)
             group = self._h5[_PARAMETERS]
             ds = group.get(name)
             if ds is not None and (ds.maxshape[0] is not None or ds.dtype != np.float64 or ds.ndim != 1):
@@ -568,6 +606,8 @@ class _Layout:
     hi: np.ndarray               # [2] f64, d_s
     disk: dict                   # name -> (dtype, (N,))
     scene: dict                  # name -> (dtype, () or (k,))
+    units: dict                  # observable name -> unit of its value
+    columns: dict                # scene observable name -> names of its k columns
     config_toml: str
     provenance_json: str
     author: str
@@ -575,7 +615,7 @@ class _Layout:
 
     @classmethod
     def build(cls, *, species, diameter, mass, box_lo, box_hi, disk_observables, scene_observables,
-              config_toml, provenance, author, gzip) -> "_Layout":
+              units, columns, config_toml, provenance, author, gzip) -> "_Layout":
         species = np.asarray(species)
         if species.ndim != 1 or species.size == 0 or species.dtype.kind not in "iu":
             raise ValueError(f"species has shape {species.shape} and dtype {species.dtype}; expected [N] integers, N >= 1")
@@ -588,10 +628,22 @@ class _Layout:
                 raise ValueError(f"{what} is a {type(text).__name__}; expected a str")
         if gzip is not None and (isinstance(gzip, bool) or not isinstance(gzip, int) or not 0 <= gzip <= 9):
             raise ValueError(f"gzip = {gzip!r} is not allowed: expected None or a level 0-9")
+        disk = {name: _disk_spec(name, dtype, n) for name, dtype in disk_observables.items()}
+        scene = {name: _scene_spec(name, spec) for name, spec in scene_observables.items()}
+        for name, unit in units.items():
+            if name not in disk and name not in scene:
+                raise ValueError(f"units names observable {name!r}, which is not declared")
+            if not isinstance(unit, str) or not unit.strip():
+                raise ValueError(f"unit of {name!r} is {unit!r}; expected a non-empty str")
+        for name, names in columns.items():
+            shape = scene.get(name, (None, ()))[1]
+            if len(shape) != 1 or len(tuple(names)) != shape[0] or not all(isinstance(x, str) for x in names):
+                raise ValueError(f"columns of {name!r} = {names!r}: expected one name per column of a declared "
+                                 f"scene observable of shape (k,), got shape {shape}")
+        _config_tree(config_toml)  # refuse TOML that cannot be stored key by key before writing anything
         return cls(species=species.astype(np.int32), diameter=_float_vector(diameter, "diameter", n),
-                   mass=_float_vector(mass, "mass", n), lo=lo, hi=hi,
-                   disk={name: _disk_spec(name, dtype, n) for name, dtype in disk_observables.items()},
-                   scene={name: _scene_spec(name, spec) for name, spec in scene_observables.items()},
+                   mass=_float_vector(mass, "mass", n), lo=lo, hi=hi, disk=disk, scene=scene, units=dict(units),
+                   columns={k: tuple(v) for k, v in columns.items()},
                    config_toml=config_toml, provenance_json=json.dumps(provenance), author=author, gzip=gzip)
 
     def write(self, h5: h5py.File) -> None:
@@ -601,20 +653,26 @@ class _Layout:
         box.attrs["dimension"] = np.int32(2)
         box.attrs["boundary"] = _fixed_bytes("none", "none")
         for key, value in (("edges", self.hi - self.lo), ("lo", self.lo), ("hi", self.hi)):
-            box.create_dataset(key, data=value)
-        for key in ("species", "diameter", "mass"):
-            disks.create_dataset(key, data=getattr(self, key))
-        for key in ("position", "velocity"):
-            _Series.create(disks, key, np.dtype(np.float64), (len(self.species), 2), self.gzip)
+            box.create_dataset(key, data=value).attrs["unit"] = "d_s"
+        for key, unit in (("species", None), ("diameter", "d_s"), ("mass", "m_s")):
+            dataset = disks.create_dataset(key, data=getattr(self, key))
+            if unit is not None:
+                dataset.attrs["unit"] = unit
+        disks.attrs["absent"] = ABSENT_DISKS
+        for key, unit in (("position", "d_s"), ("velocity", f"d_s {TIME_UNIT}-1")):
+            _Series.create(disks, key, np.dtype(np.float64), (len(self.species), 2), self.gzip, unit)
         observables = h5.create_group(_SCENE_OBS)
         disk_obs = observables.create_group("disks")
         for key, (dtype, shape) in self.disk.items():
-            _Series.create(disk_obs, key, dtype, shape, self.gzip)
+            _Series.create(disk_obs, key, dtype, shape, self.gzip, self.units.get(key))
         for key, (dtype, shape) in self.scene.items():
-            _Series.create(observables, key, dtype, shape, self.gzip)
+            _Series.create(observables, key, dtype, shape, self.gzip, self.units.get(key), self.columns.get(key))
         parameters = h5.create_group(_PARAMETERS)
-        parameters.attrs["config_toml"] = self.config_toml
+        _write_config(parameters, self.config_toml)
         parameters.attrs["provenance_json"] = self.provenance_json
+        units = parameters.create_group("units")
+        for symbol, meaning in UNIT_SYMBOLS.items():
+            units.attrs[symbol] = meaning
 
     def _write_h5md(self, meta: h5py.Group) -> None:
         meta.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
@@ -622,6 +680,52 @@ class _Layout:
         creator = meta.create_group("creator")
         creator.attrs["name"] = _fixed_bytes("hopperhet")[0]
         creator.attrs["version"] = _fixed_bytes(hopperhet.__version__)[0]
+
+
+def _check_parameter_name(name: str) -> None:
+    _check_name(name, "parameter")
+    if name in _RESERVED_PARAMETERS:
+        raise ValueError(f"parameter name {name!r} is reserved (/parameters/{name} is a group of the file layout)")
+
+
+def _config_tree(config_toml: str) -> dict:
+    """The configuration TOML as nested dicts of str, bool, int and float values (ValueError
+    naming the key for anything else: a per-key copy stores only scalars)."""
+    import tomllib
+
+    try:
+        tree = tomllib.loads(config_toml) if config_toml.strip() else {}
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"config_toml is not TOML: {err}") from None
+
+    def check(node: dict, where: str) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                check(value, f"{where}{key}.")
+            elif not isinstance(value, (str, bool, int, float)):
+                raise ValueError(f"config_toml key {where}{key} = {value!r}: only str, bool, int and float values "
+                                 "are stored key by key")
+    check(tree, "")
+    return tree
+
+
+def _write_config(parameters: h5py.Group, config_toml: str) -> None:
+    """``config_toml`` as the attribute of ``parameters`` and key by key in its group ``config``
+    (top-level keys as attributes of the group, each table a subgroup; replaced whole)."""
+    tree = _config_tree(config_toml)
+    parameters.attrs["config_toml"] = config_toml
+    if _CONFIG in parameters:
+        del parameters[_CONFIG]
+
+    def write(group: h5py.Group, node: dict) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                write(group.create_group(key), value)
+            elif isinstance(value, str):
+                group.attrs[key] = value
+            else:
+                group.attrs[key] = np.bool_(value) if isinstance(value, bool) else value
+    write(parameters.create_group(_CONFIG), tree)
 
 
 def _disk_spec(name: str, dtype, n: int) -> tuple[np.dtype, tuple[int]]:
