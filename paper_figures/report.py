@@ -2,6 +2,8 @@
 
     python paper_figures/report.py RESULTS.h5 [RESULTS2.h5 ... | RESULTS_DIR] [-o paper_figures/REPORT.md]
                                    [--figures FIGURES_DIR] [--smoke-test] [--invoked-by TEXT] [--no-verify]
+                                   [--paper-estimator RESULTS ...] [--regime regime/regime_scan.json]
+                                   [--discussion FILE.md]
 
 Give one ``hopperhet analyze`` results file per run (a folder stands for its ``*.h5``).  Runs
 are grouped into flow velocities by their measured v_f (the results' ``v_f_mean``; runs
@@ -16,7 +18,11 @@ name (``seed<S>``), and the report says so.
 The report has, in order: the command that made it; the scale (the paper's protocol or,
 plainly, what differs from it); the runs; the paper's statements, quoted with where they
 are in the paper; the comparison table; and, with ``--figures``, links to the figures
-(paths relative to the report).  ``--smoke-test`` (the chain's ``--short`` mode) puts a
+(paths relative to the report); with ``--regime``, the regime study's table (from the
+scan's JSON record, one row per configuration, and the seeds meeting the criteria per
+geometry) and a link to its figure (``regime_scan.png`` beside the record); with
+``--discussion``, a Markdown file appended as it is (the measured reasons for the
+disagreements, written by people after reading the table).  ``--smoke-test`` (the chain's ``--short`` mode) puts a
 warning at the top that the numbers mean nothing physically.
 
 Uncertainties: with two or more seeds at a v_f, the standard error of the mean over seeds
@@ -729,9 +735,62 @@ def _figure_links(figures: Path, report_path: Path) -> list[str]:
     return lines
 
 
+def _f(x, fmt: str = ".3g") -> str:
+    return format(float(x), fmt) if isinstance(x, (int, float)) and math.isfinite(float(x)) else "-"
+
+
+def regime_lines(record_path: Path, output: Path) -> list[str]:
+    """The regime study's section: every configuration of the scan's record, then the seeds
+    meeting the criteria per geometry (the choice's inputs), and a link to the figure."""
+    import json
+
+    record = json.loads(Path(record_path).read_text(encoding="utf-8"))
+    crit = record["header"]["criteria"]
+    tol = crit["tolerances"]
+    out = ["## The hopper: the regime study", "",
+           f"From `{record_path}` (made by `paper_figures/regime_scan.py`; short runs: total time "
+           f"{record['header']['protocol']['total_time']:g}, {record['header']['protocol']['discard_time']:g} "
+           "discarded). The criteria, fixed before the scan: a region A at least "
+           f"{crit['min_region_width_d']:g} d wide and {crit['min_region_height_d']:g} d tall, uniform in v_y "
+           f"({tol['v_y']:.0%}), granular temperature ({tol['temperature']:.0%}) and area fraction "
+           f"({tol['area_fraction']:.0%}), at least {crit['min_margin_to_surface_and_funnel_d']:g} d from the free "
+           "surface and the funnel, at every paper v_f. Caging is an outcome, not a criterion. The choice: "
+           f"{crit.get('choice', crit['ranking'])}.", "",
+           "Configuration key: W<width>_a<funnel angle>_ins<insertion height>_<rest: re-inserted at rest; exitv: "
+           "with the exit velocity>[_ew<wall normal restitution>]_N<disks>_vf<target v_f>. Seed 1; the last "
+           "column has every seed of that configuration.", "",
+           "| configuration | D | v_f | region w × h (d) | fails | T (core) | φ (core) | passes / disk / 500 | "
+           "min MSD slope | slow-disk slope | r_c (valid) | seeds meeting all |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for c in record["configurations"]:
+        repeats = c.get("repeats", [])
+        meeting = int(bool(c["criteria"]["all"])) + sum(bool(r.get("meets_all")) for r in repeats)
+        out.append("| " + " | ".join(_cell(x) for x in (
+            c["scene_key"], _f(c.get("opening"), ".4g"), _f(c.get("v_f_mean", c.get("v_f_sim"))),
+            f"{_f(c.get('region_width'))} × {_f(c.get('region_height'))}",
+            ", ".join(c["criteria"]["failed"]) or "none", _f(c.get("region_median_temperature")),
+            _f(c.get("region_median_area_fraction")), _f(c.get("passes_per_disk_500")), _f(c.get("msd_min_slope")),
+            _f(c.get("hh_slow_slope_intermediate")),
+            f"{_f(c.get('r_c'))} ({'yes' if c.get('r_c_valid') else 'no'})",
+            f"{meeting} of {1 + len(repeats)}")) + " |")
+    out += ["", "Per geometry, every analysed run at its calibrated openings (the choice's inputs, best first):", "",
+            "| geometry | runs | meeting all criteria | v_f covered | smallest region area (d²) |",
+            "|---|---|---|---|---|"]
+    for g in record["robustness"]:
+        out.append("| " + " | ".join(_cell(x) for x in (
+            g["geometry"], g["n_runs"], f"{g['n_meeting']} ({g['fraction_meeting']:.0%})",
+            ", ".join(f"{v:g}" for v in g["v_f_covered"]), _f(g.get("min_region_area"), ".4g"))) + " |")
+    png = Path(record_path).with_name("regime_scan.png")
+    if png.exists():
+        out += ["", f"Figure: [regime_scan.png]({os.path.relpath(png, Path(output).parent)})"]
+    return out + [""]
+
+
 def render(runs: Sequence[Run], *, command: str, output: Path, figures: Path | None = None,
-           smoke_test: bool = False, invoked_by: str | None = None, paper_runs: Sequence[Run] | None = None) -> str:
-    """The report's Markdown text (``paper_runs``: the same runs analysed with the paper's estimator)."""
+           smoke_test: bool = False, invoked_by: str | None = None, paper_runs: Sequence[Run] | None = None,
+           regime: Path | None = None, discussion: Path | None = None) -> str:
+    """The report's Markdown text (``paper_runs``: the same runs analysed with the paper's estimator;
+    ``regime``: the regime scan's record; ``discussion``: a Markdown file appended as it is)."""
     import hopperhet
 
     groups = make_groups(runs)
@@ -824,6 +883,10 @@ def render(runs: Sequence[Run], *, command: str, output: Path, figures: Path | N
     if figures is not None:
         out += ["## Figures", "", f"From `{figures}` (links relative to this report):", ""]
         out += _figure_links(Path(figures), output) + [""]
+    if regime is not None:
+        out += regime_lines(regime, output)
+    if discussion is not None:
+        out += [Path(discussion).read_text(encoding="utf-8").rstrip(), ""]
     return "\n".join(out)
 
 
@@ -853,7 +916,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--paper-estimator", nargs="+", default=None, metavar="RESULTS",
                         help="the same runs analysed with the paper's estimator (hopperhet analyze --follow paper "
                              "--box clip), files or folders: their argmax-of-xi r_c and xi* fill the paper's-rule rows")
+    parser.add_argument("--regime", type=Path, default=None, metavar="JSON",
+                        help="the regime scan's record (paper_figures/regime/regime_scan.json): its table and figure")
+    parser.add_argument("--discussion", type=Path, default=None, metavar="FILE.md",
+                        help="a Markdown file appended to the report as it is (the reasons for the disagreements)")
     args = parser.parse_args(argv)
+    for option, path in (("--regime", args.regime), ("--discussion", args.discussion)):
+        if path is not None and not path.is_file():
+            parser.error(f"{option}: {path} is not a file")
 
     paths = result_paths(args.results)
     if not paths:
@@ -880,7 +950,8 @@ def main(argv: list[str] | None = None) -> int:
     script = os.path.relpath(__file__)
     command = shlex.join(["python", script if not script.startswith("..") else os.path.abspath(__file__), *argv])
     text = render(runs, command=command, output=args.output, figures=args.figures, smoke_test=args.smoke_test,
-                  invoked_by=args.invoked_by, paper_runs=paper_runs or None)
+                  invoked_by=args.invoked_by, paper_runs=paper_runs or None, regime=args.regime,
+                  discussion=args.discussion)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.output.with_name(f".{args.output.name}.{os.getpid()}.tmp")
     tmp.write_text(text, encoding="utf-8")

@@ -112,10 +112,12 @@ def at_openings(mode: dict, openings: list[float]) -> dict:
 
 def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = False, movie_frames: int | None = None,
          hopperhet: list[str] | None = None, report: Path | None = None,
-         invoked_by: str | None = None, openings: list[float] | None = None) -> list[Step]:
+         invoked_by: str | None = None, openings: list[float] | None = None,
+         report_extra: tuple[str, ...] = ()) -> list[Step]:
     """Every command of the chain in order (see the module docstring).  ``report`` is the
     report file (default ``workdir/REPORT.md``); ``invoked_by`` the chain's own command line,
-    written into the report; ``openings`` replaces the mode's flows (:func:`at_openings`)."""
+    written into the report; ``openings`` replaces the mode's flows (:func:`at_openings`);
+    ``report_extra``: more options of the report script (``--regime``, ``--discussion``)."""
     cfg = MODES[mode] if openings is None else at_openings(MODES[mode], openings)
     exe = list(hopperhet or hopperhet_command())
     again = ["--overwrite"] if overwrite else []
@@ -143,6 +145,7 @@ def plan(mode: str, workdir: Path, *, overwrite: bool = False, movie: bool = Fal
     report_args = [sys.executable, str(REPORT_SCRIPT), *map(str, result_files),
                    "--paper-estimator", *map(str, paper_files), "--figures", str(figures),
                    "-o", str(report if report is not None else workdir / "REPORT.md")]
+    report_args += list(report_extra)
     if mode == "short":
         report_args.append("--smoke-test")
     if invoked_by:
@@ -185,7 +188,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--report", type=Path, default=None, help="the report file (default: DIR/REPORT.md)")
     parser.add_argument("--openings", default=None, metavar="D1,D2,...",
                         help="with --paper: these hopper openings instead of --vf (e.g. the calibration's own)")
+    parser.add_argument("--regime", type=Path, default=None, metavar="JSON",
+                        help="passed to the report: the regime scan's record, for its table and figure")
+    parser.add_argument("--discussion", type=Path, default=None, metavar="FILE.md",
+                        help="passed to the report: a Markdown file appended to it")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    report_extra = tuple(a for option, path in (("--regime", args.regime), ("--discussion", args.discussion))
+                         if path is not None for a in (option, str(path)))
     openings = None
     if args.openings is not None:
         if args.mode != "paper":
@@ -198,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     workdir = args.workdir or Path("out") / f"chain-{args.mode}"
     command = shlex.join(["python", "paper_figures/run_chain.py", *(sys.argv[1:] if argv is None else argv)])
     steps = plan(args.mode, workdir, overwrite=args.overwrite, movie=args.movie, movie_frames=args.movie_frames,
-                 report=args.report, invoked_by=command, openings=openings)
+                 report=args.report, invoked_by=command, openings=openings, report_extra=report_extra)
     return run(steps, dry_run=args.dry_run, overwrite=args.overwrite)
 
 

@@ -205,3 +205,45 @@ def test_paper_estimator_results_fill_the_paper_rule_rows(base, tmp_path):
     plain = tmp_path / "PLAIN.md"
     assert report.main([str(tmp_path / "results"), "-o", str(plain), "--no-verify"]) == 0
     assert any(q == "r_c, paper's rule (argmax ξ)" for q, _ in table_rows(plain.read_text()))
+
+
+def test_regime_record_and_discussion_are_added(small_report, tmp_path):
+    """--regime: one row per configuration of the scan's record and one per geometry, with the
+    criteria stated and the figure linked; --discussion: a Markdown file appended as it is."""
+    _, paths = small_report
+    folder = paths[0].parent.parent
+    crit = {"min_region_width_d": 10.0, "min_region_height_d": 20.0, "min_margin_to_surface_and_funnel_d": 5.0,
+            "tolerances": {"v_y": 0.1, "temperature": 0.25, "area_fraction": 0.03}, "ranking": "by area",
+            "choice": "the largest fraction meeting all"}
+    config = {"scene_key": "W20_a30_ins2_rest_N1000_vf1.13", "opening": 9.033, "v_f_mean": 1.10,
+              "region_width": 11.3, "region_height": 28.6, "criteria": {"all": True, "failed": []},
+              "region_median_temperature": 0.06, "region_median_area_fraction": 0.84, "passes_per_disk_500": 7.5,
+              "msd_min_slope": 1.1, "hh_slow_slope_intermediate": 1.0, "r_c": 1.25, "r_c_valid": False,
+              "repeats": [{"meets_all": False}, {"meets_all": True}]}
+    failing = dict(config, scene_key="W25_a45_ins2_rest_N1000_vf1.13", region_height=17.6,
+                   criteria={"all": False, "failed": ["height"]}, repeats=[])
+    record = {"header": {"criteria": crit, "protocol": {"total_time": 150.0, "discard_time": 50.0}},
+              "configurations": [config, failing],
+              "robustness": [{"geometry": "W20_a30_ins2_rest_N1000", "n_runs": 10, "n_meeting": 7,
+                              "fraction_meeting": 0.7, "v_f_covered": [0.45, 1.13, 2.05], "min_region_area": 182.2}]}
+    regime = tmp_path / "regime" / "regime_scan.json"
+    regime.parent.mkdir()
+    regime.write_text(json.dumps(record))
+    (regime.parent / "regime_scan.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    discussion = tmp_path / "why.md"
+    discussion.write_text("## Why hopperhet disagrees\n\nBecause of a measured reason.\n")
+    out = tmp_path / "REPORT.md"
+    assert report.main([str(folder / "results"), "-o", str(out), "--no-verify", "--regime", str(regime),
+                        "--discussion", str(discussion)]) == 0
+    text = out.read_text()
+    section = text.split("## The hopper: the regime study", 1)[1].split("\n## ", 1)[0]
+    assert "at least 10 d wide and 20 d tall" in section and "the largest fraction meeting all" in section
+    assert "| W20_a30_ins2_rest_N1000_vf1.13 | 9.033 | 1.1 | 11.3 × 28.6 | none |" in section
+    assert "| 1.25 (no) | 2 of 3 |" in section
+    assert "| W25_a45_ins2_rest_N1000_vf1.13 |" in section and "| height |" in section
+    assert "| W20_a30_ins2_rest_N1000 | 10 | 7 (70%) | 0.45, 1.13, 2.05 | 182.2 |" in section
+    assert "[regime_scan.png](regime/regime_scan.png)" in section
+    assert text.rstrip().endswith("Because of a measured reason.")
+    with pytest.raises(SystemExit) as refused:
+        report.main([str(folder / "results"), "-o", str(tmp_path / "R2.md"), "--regime", str(tmp_path / "no.json")])
+    assert refused.value.code == 2 and not (tmp_path / "R2.md").exists()
