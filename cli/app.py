@@ -9,6 +9,21 @@ import os
 
 import typer
 
+def _flags_as_flags() -> None:
+    """Show on/off options as plain flags in ``--help`` (this typer labels every one ``<bool>``,
+    which reads as if the flag took a value)."""
+    from typer.core import TyperOption
+
+    shown = TyperOption.display_type_rich
+
+    def display_type_rich(self, ctx):
+        return None if self.is_flag and not self.count else shown(self, ctx)
+
+    TyperOption.display_type_rich = display_type_rich
+
+
+_flags_as_flags()
+
 app = typer.Typer(
     name="hopperhet",
     help="Event-driven simulation of dense granular hopper flow and its heterogeneous dynamics.",

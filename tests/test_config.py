@@ -101,3 +101,20 @@ def test_config_command_lists_keys_and_prints_a_default_toml():
     assert bad.exit_code == 2 and "hopper.widht" in bad.output
     toml = CliRunner().invoke(app, ["config", "--toml"])
     assert toml.exit_code == 0 and SimulationConfig.from_toml(toml.output) == SimulationConfig()
+
+
+@pytest.mark.parametrize("command", ["simulate", "analyze", "calibrate", "sweep", "figures", "config"])
+def test_help_shows_flags_as_flags(command):
+    """On/off options take no value, and the help says so: no ``<bool>`` beside them, while
+    options with a value keep their type."""
+    from typer.testing import CliRunner
+
+    from hopperhet.cli.app import app
+
+    import re
+
+    text = CliRunner().invoke(app, [command, "--help"], terminal_width=120).output
+    assert "<bool>" not in text
+    flag = re.search(r"--(quiet|overwrite|toml)\s+(\S+)", text)
+    assert flag and flag.group(2)[0].isupper()  # the flag's description follows it, no value label
+    assert command == "config" or re.search(r"--\S+\s+-?\w?\s*<(int|float|path|text)>", text)
