@@ -185,7 +185,7 @@ class _ProgressBar:
         w0, t0 = self._start
         left = (now - w0) * (p.total_time - p.time) / (p.time - t0) if p.time > t0 else float("nan")
         typer.echo(f"t = {p.time:.2f} / {p.total_time:g} ({100 * p.time / p.total_time:.0f}%), "
-                   f"{p.events_per_second / 1e6:.2f} M events/s, {_duration(left)} left", err=True)
+                   f"{p.events_per_second / 1e6:.2f} M events/s, {format_duration(left)} left", err=True)
 
     def stop(self) -> None:
         if self._progress is not None:
@@ -196,7 +196,8 @@ class _ProgressBar:
         self.stop()
 
 
-def _duration(seconds: float) -> str:
+def format_duration(seconds: float) -> str:
+    """A wall-clock duration for people: 45s, 3m07s, 1h05m; "?" for NaN."""
     if seconds != seconds:  # NaN
         return "?"
     seconds = int(round(seconds))

@@ -137,7 +137,7 @@ def sweep(
         err(f"Error: --scheduler {scheduler}: cannot connect ({exc})")
         raise typer.Exit(2) from None
     try:
-        with _stop_on_sigterm(), backend, _Display(len(plan), disabled=quiet) as display:
+        with _stop_on_sigterm(), backend, _Display(plan.runs, disabled=quiet) as display:
             display.note(f"{len(plan)} runs, {n_todo} to run on {backend.name}; plan in {plan.plan_file}"
                          if n_todo else f"all {len(plan)} runs are finished; plan in {plan.plan_file}")
             statuses = run_sweep(plan, backend, progress=display.update)
@@ -258,30 +258,91 @@ def _cores() -> int:
 
 
 class _Display:
-    """A line per run as it ends (stdout, failures on stderr); on a terminal, a rich progress bar
-    over the runs on stderr, the lines printed above it."""
+    """A line per run as it ends (stdout, failures on stderr), and how far the runs have got:
+    on a terminal, a rich progress bar over the simulated time of every run on stderr, the
+    lines printed above it; otherwise (a pipe, a log) a plain line on stderr every
+    ``PLAIN_EVERY_S`` seconds with the share of the simulated time done, each unfinished
+    run's time, the time elapsed and left.  The runs' times are read from their files
+    (:func:`hopperhet.io.h5md.peek_time`) by a watcher thread.  Nothing but the run lines with
+    ``--quiet``."""
 
-    def __init__(self, total: int, disabled: bool):
-        self.total, self.done = total, 0
+    PLAIN_EVERY_S = 30.0
+    TERMINAL_EVERY_S = 2.0
+
+    def __init__(self, runs, disabled: bool):
+        self.runs = list(runs)
+        self.total, self.done = len(self.runs), 0
+        self.quiet = disabled
         self.disabled = disabled or not sys.stderr.isatty()
         self._progress = self._task = None
+        self._ended: set[str] = set()
+        self._stop = None
+        self._watcher = None
 
     def __enter__(self):
         if not self.disabled:
             from rich.console import Console
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-            self._progress = Progress(TextColumn("runs"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                                      console=Console(stderr=True), transient=True)
+            self._progress = Progress(TextColumn("runs {task.fields[ended]}/{task.fields[runs]}"), BarColumn(),
+                                      TextColumn("{task.percentage:>3.0f}% of the simulated time"),
+                                      TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True),
+                                      transient=True)
             self._progress.__enter__()
-            self._task = self._progress.add_task("sweep", total=self.total)
+            self._task = self._progress.add_task("sweep", total=1.0, ended=0, runs=self.total)
+        if not self.quiet:
+            import threading
+
+            self._stop = threading.Event()
+            self._watcher = threading.Thread(target=self._watch, name="sweep-progress", daemon=True)
+            self._watcher.start()
         return self
+
+    def progress(self) -> tuple[float, list[str]]:
+        """(share of the sweep's simulated time done, ``name t = T / TOTAL`` of each unfinished run
+        that has started)."""
+        from hopperhet.io.h5md import peek_time
+
+        done = total = 0.0
+        running = []
+        for run in self.runs:
+            span = float(run.config.run.total_time)
+            total += span
+            if run.name in self._ended:
+                done += span
+                continue
+            seen = peek_time(run.output) if run.output.exists() else None
+            if seen is not None:
+                reached = min(seen[0], span)
+                done += reached
+                running.append(f"{run.name} t = {reached:.0f}/{span:g}")
+        return (done / total if total > 0 else 1.0), running
+
+    def _watch(self) -> None:
+        import time
+
+        from hopperhet.cli.simulate import format_duration
+
+        start = time.monotonic()
+        first, _ = self.progress()
+        every = self.PLAIN_EVERY_S if self._progress is None else self.TERMINAL_EVERY_S
+        while not self._stop.wait(every):
+            share, running = self.progress()
+            now = time.monotonic() - start
+            if self._progress is not None:
+                self._progress.update(self._task, completed=share, ended=self.done)
+                continue
+            left = now * (1.0 - share) / (share - first) if share > first else float("nan")
+            typer.echo(f"sweep: {100 * share:.0f}% of the simulated time, {self.done} of {self.total} runs ended"
+                       + (f"; {', '.join(running)}" if running else "")
+                       + f"; {format_duration(now)} elapsed, {format_duration(left)} left", err=True)
 
     def note(self, text: str) -> None:
         typer.echo(text, err=True)
 
     def update(self, status) -> None:
         self.done += 1
+        self._ended.add(status.name)
         line = f"[{self.done}/{self.total}] {status.name}: {status.status}"
         if status.status not in ("skipped", "failed"):
             line += f" ({status.wall_seconds:.1f} s)"
@@ -294,6 +355,10 @@ class _Display:
             typer.echo(line, err=status.status == "failed")
 
     def __exit__(self, *exc):
+        if self._watcher is not None:
+            self._stop.set()
+            self._watcher.join()
+            self._watcher = None
         if self._progress is not None:
             self._progress.__exit__(*exc)
             self._progress = None

@@ -256,3 +256,32 @@ def test_dask_local_cluster_sweep(tmp_path):
     assert rec["backend"] == "dask LocalCluster of 2 workers"
     assert [(r["name"], r["status"]) for r in rec["runs"]] == [("seed5", "done"), ("seed6", "done")]
     assert all(is_complete(r["output"]) for r in rec["runs"])
+
+
+def test_progress_reads_how_far_each_run_has_got(finished, tmp_path, capsys, monkeypatch):
+    """The sweep's progress: each run's simulated time read from its file (a finished run of
+    total time 2 planned as 4 counts half), runs that ended count whole, missing files nothing;
+    off a terminal a plain line every PLAIN_EVERY_S seconds says so."""
+    from hopperhet.cli.sweep import _Display
+    from hopperhet.io.h5md import peek_time
+
+    outdir, _ = finished
+    assert peek_time(outdir / "seed1.h5") == (2.0, 2.0)
+    (tmp_path / "junk.h5").write_text("not HDF5")
+    assert peek_time(tmp_path / "missing.h5") is None and peek_time(tmp_path / "junk.h5") is None
+    longer = tiny_config().with_overrides(["run.total_time=4"])
+    runs = [sw.PlannedRun(name="half", config=longer, output=outdir / "seed1.h5", params={}),
+            sw.PlannedRun(name="later", config=longer, output=tmp_path / "missing.h5", params={})]
+    monkeypatch.setattr(_Display, "PLAIN_EVERY_S", 0.05)
+    with _Display(runs, disabled=False) as display:
+        assert display.progress() == (0.25, ["half t = 2/4"])
+        display.update(sw.RunStatus("later", str(tmp_path / "missing.h5"), "done", wall_seconds=1.0))
+        assert display.progress() == (0.75, ["half t = 2/4"])
+        import time
+
+        time.sleep(0.3)
+    err = capsys.readouterr().err
+    assert "sweep: 75% of the simulated time, 1 of 2 runs ended; half t = 2/4;" in err and " left" in err
+    with _Display(runs, disabled=True):  # --quiet: no watcher, no lines
+        pass
+    assert "sweep:" not in capsys.readouterr().err

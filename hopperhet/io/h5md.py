@@ -112,6 +112,28 @@ def open_hdf5(path, mode: str = "r", *, what: str = "an HDF5 file") -> h5py.File
         raise FileError(f"{path}: cannot be opened as {what} ({text.splitlines()[0] if text else exc!r})") from None
 
 
+def peek_time(path) -> tuple[float, float] | None:
+    """(simulated time reached, total time) of a run file that another process may be writing
+    (``hopperhet sweep`` watching its runs), from the run history and the configuration; None
+    while the file is missing, has no history yet, or cannot be read at this moment.
+
+    Opens the file read-only without HDF5's file locking, so it never blocks or disturbs the
+    writer; a read that meets a frame being written fails and gives None (try again later).
+    """
+    import tomllib
+
+    try:
+        with h5py.File(path, "r", locking=False) as h5:
+            parameters = h5[_PARAMETERS]
+            text = parameters.attrs["config_toml"]
+            total = float(tomllib.loads(text.decode() if isinstance(text, bytes) else text)["run"]["total_time"])
+            history = parameters.get("history_time")
+            n = 0 if history is None else history.shape[0]
+            return (float(history[n - 1]) if n else 0.0), total
+    except Exception:  # missing, being created, mid-write: no reading this time
+        return None
+
+
 def is_h5md(path) -> bool:
     """True if ``path`` is an HDF5 file with an ``/h5md`` group carrying a ``version`` attribute."""
     try:
