@@ -73,7 +73,8 @@ def calibrate(
     try:
         result = run_calibration(targets, starts, output, base=base, total_time=time, discard_time=discard_time,
                                  seeds=seed_list, refine=refine, threads=threads, plot_path=plot, note=note,
-                                 progress=None if quiet else typer.echo)
+                                 progress=None if quiet else typer.echo,
+                                 run_progress=None if quiet else _RunLines())
     except ConfigError as exc:
         err(f"Error: {exc}")
         raise typer.Exit(2) from None
@@ -110,3 +111,20 @@ def _numbers(values: List[str], option: str, kind) -> list:
     if not out:
         raise ConfigError(option, values, "at least one value")
     return out
+
+
+class _RunLines:
+    """Each calibration run's progress as plain lines on stderr, labelled with its opening and
+    seed (the simulate command's plain lines: every 10 s or 5% of the run)."""
+
+    def __init__(self):
+        self._bars: dict[str, object] = {}
+
+    def __call__(self, label: str, p) -> None:
+        from hopperhet.cli.simulate import _ProgressBar
+
+        bar = self._bars.get(label)
+        if bar is None:
+            bar = self._bars[label] = _ProgressBar(disabled=False, label=label)
+            bar.plain = True  # lines even on a terminal: the calibration's own lines sit between them
+        bar.update(p)

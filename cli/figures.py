@@ -34,6 +34,7 @@ def figures(
                                                  help="The results of the --movie run (default: the one RESULTS "
                                                       "given, when there is only one)."),
     movie_frames: int = typer.Option(100, "--movie-frames", help="Frames of the movie (>= 1)."),
+    quiet: bool = typer.Option(False, "--quiet", help="No progress lines (the written files are still listed)."),
 ) -> None:
     """Regenerate the paper's figures (PNG, PDF, plotted data, caption) from analysis results."""
     names, want_movie = _selection(only, movie)
@@ -54,12 +55,17 @@ def figures(
             raise typer.BadParameter(f"{len(existing)} figure file(s) exist in {outdir} ({shown}); pass --overwrite "
                                      "to replace them", param_hint="'-o' / '--outdir'")
 
-    loaded = [_load(p) for p in results]
+    import time
+
+    start = time.monotonic()
     err = lambda msg: typer.echo(msg, err=True)  # noqa: E731
+    say = (lambda msg: None) if quiet else err
+    loaded = [_load(p) for p in results]
+    say(f"loaded {len(loaded)} results file(s) in {time.monotonic() - start:.1f} s")
     written = []
 
     def progress(name: str, fraction: float) -> None:
-        err(f"[{fraction:4.0%}] {name} done")
+        say(f"[{fraction:4.0%}] {name} done ({time.monotonic() - start:.1f} s)")
 
     if names:
         for paths in make_figures(loaded, outdir, only=names, overwrite=True, progress=progress).values():
@@ -73,7 +79,7 @@ def figures(
         except MovieError as exc:
             err(f"Error: {exc}")
             raise typer.Exit(1) from None
-        err("[100%] movie done")
+        say(f"[100%] movie done ({time.monotonic() - start:.1f} s)")
     for p in written:
         typer.echo(str(p))
 

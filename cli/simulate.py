@@ -138,7 +138,8 @@ class _ProgressBar:
     PLAIN_EVERY_S = 10.0
     PLAIN_EVERY_FRACTION = 0.05
 
-    def __init__(self, disabled: bool):
+    def __init__(self, disabled: bool, label: str = ""):
+        self.label = label  # put before every plain line ("D = 9.033, seed 2: ...")
         self.quiet = disabled
         self.disabled = disabled or not sys.stderr.isatty()
         self.plain = not disabled and not sys.stderr.isatty()
@@ -184,7 +185,7 @@ class _ProgressBar:
         self._last = (now, p.time)
         w0, t0 = self._start
         left = (now - w0) * (p.total_time - p.time) / (p.time - t0) if p.time > t0 else float("nan")
-        typer.echo(f"t = {p.time:.2f} / {p.total_time:g} ({100 * p.time / p.total_time:.0f}%), "
+        typer.echo(f"{self.label + ': ' if self.label else ''}t = {p.time:.2f} / {p.total_time:g} ({100 * p.time / p.total_time:.0f}%), "
                    f"{p.events_per_second / 1e6:.2f} M events/s, {format_duration(left)} left", err=True)
 
     def stop(self) -> None:

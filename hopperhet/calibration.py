@@ -309,14 +309,17 @@ class CalibrationResult:
 def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, base: SimulationConfig | None = None,
               total_time: float = 150.0, discard_time: float = 50.0, seeds: Sequence[int] = (1,), refine: int = 1,
               threads: int | None = None, runner: Callable | None = None, progress: Callable[[str], None] | None = None,
-              plot_path=None, note: str | None = None) -> CalibrationResult:
+              plot_path=None, note: str | None = None,
+              run_progress: Callable[[str, object], None] | None = None) -> CalibrationResult:
     """Run the model at each of ``openings`` (each seed), then ``refine`` rounds of one run
     per target at the opening predicted from every run so far; write ``calibration.json``
     and ``calibration.png`` in ``outdir`` (the plot at ``plot_path`` if given).
 
     ``runner(config, path)`` runs one configuration and writes its run file (default:
     :func:`hopperhet.simulation.run_simulation`); tests pass a fake one.  ``progress``
-    receives one line per run.  A run that clogs is recorded with v_f = Q = 0 and left out
+    receives one line per run; ``run_progress(label, p)`` the simulation's progress reports
+    (:class:`hopperhet.simulation.Progress`) while each run runs, ``label`` naming the run
+    ("D = 9.033, seed 2").  A run that clogs is recorded with v_f = Q = 0 and left out
     of the fits.
     """
     from hopperhet.simulation import ClogError
@@ -336,7 +339,12 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
     if not 0 <= discard_time < total_time:
         raise ConfigError("--discard", discard_time, f"a time in [0, {total_time:g})")
     d = mean_diameter(base)
-    run = runner or (lambda cfg, path: run_or_reuse(cfg, path, threads=threads))
+    def run(cfg, path):
+        if runner is not None:
+            return runner(cfg, path)
+        label = f"D = {cfg.hopper.opening:.4g}, seed {cfg.run.seed}"
+        report = None if run_progress is None else (lambda p: run_progress(label, p))
+        return run_or_reuse(cfg, path, threads=threads, progress=report)
     say = progress or (lambda msg: None)
     points: list[CalibrationPoint] = []
 
@@ -392,10 +400,11 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
     return result
 
 
-def run_or_reuse(config: SimulationConfig, path, *, threads: int | None = None) -> str:
+def run_or_reuse(config: SimulationConfig, path, *, threads: int | None = None, progress=None) -> str:
     """Run ``config`` into ``path``; a file already there from the same configuration is kept
     when complete ("reused") or resumed from its last checkpoint ("resumed"), so an
-    interrupted calibration picks up where it stopped.  Returns what was done."""
+    interrupted calibration picks up where it stopped.  ``progress`` is the simulation's
+    progress callback.  Returns what was done."""
     from hopperhet.simulation import ClogError, is_complete, read_config, resume_simulation, run_simulation
 
     path = Path(path)
@@ -415,13 +424,13 @@ def run_or_reuse(config: SimulationConfig, path, *, threads: int | None = None) 
                 return "reused"
         if same:
             try:
-                resume_simulation(path, threads=threads)
+                resume_simulation(path, threads=threads, progress=progress)
                 return "resumed"
             except ClogError:
                 raise
             except Exception:  # noqa: BLE001 - no usable checkpoint: start again
                 pass
-    run_simulation(config, path, overwrite=True, threads=threads)
+    run_simulation(config, path, overwrite=True, threads=threads, progress=progress)
     return "ran"
 
 

@@ -150,7 +150,14 @@ def _fake_runner(config, path):
 
 def test_calibrate_cli_writes_its_table_and_plot(tmp_path, monkeypatch):
     _fake_runner.calls = []
-    monkeypatch.setattr(cal, "run_or_reuse", lambda cfg, path, threads=None: _fake_runner(cfg, path))
+    from hopperhet.simulation import Progress
+
+    def fake(cfg, path, threads=None, progress=None):
+        for t in (0.0, 15.0, 30.0):  # the simulation's reports: the CLI prints the first past the start and the end
+            progress(Progress(time=t, total_time=30.0, events=1000 * int(t), wall_seconds=1.0 + t, frames=0))
+        return _fake_runner(cfg, path)
+
+    monkeypatch.setattr(cal, "run_or_reuse", fake)
     out = tmp_path / "cal"
     result = CliRunner().invoke(app, ["calibrate", "--vf", "0.45,1.13", "--vf", "2.05", "--openings", "6 10 14",
                                       "--time", "30", "--seeds", "1", "-o", str(out), "--set", "particles.n=200"])
@@ -170,6 +177,7 @@ def test_calibrate_cli_writes_its_table_and_plot(tmp_path, monkeypatch):
     assert cal.opening_for_vf(1.13, table) == pytest.approx([t for t in table["targets"] if t["v_f"] == 1.13][0]
                                                             ["opening"], rel=1e-3)
     assert "k = 1.5" in result.output
+    assert "D = 6, seed 1: t = 30.00 / 30 (100%)" in result.output  # each run's progress, labelled
 
 
 @pytest.mark.parametrize("args,name", [

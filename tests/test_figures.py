@@ -193,6 +193,9 @@ def test_cli_makes_figures_from_results_files(result_files, tmp_path):
         assert_figure_files(out, stem)
         assert str(out / f"{stem}.png") in r.stdout
     assert not (out / "fig1.png").exists()
+    assert "[ 50%] fig3 done (" in r.stderr and "[100%] fig4 done (" in r.stderr
+    quiet = invoke(*result_files, "-o", out, "--only", "fig3", "--overwrite", "--quiet")
+    assert quiet.exit_code == 0 and quiet.stderr == "" and str(out / "fig3.png") in quiet.stdout
 
 
 def test_cli_refuses_existing_figures_unless_overwrite_and_keeps_other_files(result_files, tmp_path):
