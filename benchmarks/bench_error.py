@@ -268,10 +268,10 @@ def resolve_region(mode: str, fine_path: Path):
     if mode == "file":
         return None
     if mode == "reference":
-        import h5py
+        from hopperhet.io import RunFile
 
-        with h5py.File(fine_path, "r") as h5:
-            return tuple(float(v) for v in np.asarray(h5["parameters/analysis_region"][()]).ravel())
+        with RunFile.open(fine_path) as run:
+            return tuple(float(v) for v in run.parameter("analysis_region").ravel())
     from hopperhet.analysis import parse_region
 
     return parse_region(mode, "--region")

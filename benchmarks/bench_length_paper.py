@@ -39,14 +39,12 @@ HERE = Path(__file__).resolve().parent
 
 def describe(path: Path) -> dict:
     """Opening, seed, dt_snap, recorded length and analysis region of one run file."""
-    import h5py
-    import numpy as np
-
+    from hopperhet.io import RunFile
     from hopperhet.simulation import read_config
 
     cfg = read_config(path)
-    with h5py.File(path, "r") as h5:
-        region = tuple(float(v) for v in np.asarray(h5["parameters/analysis_region"][()]).ravel())
+    with RunFile.open(path) as run:
+        region = tuple(float(v) for v in run.parameter("analysis_region").ravel())
     return {"path": str(path), "seed": cfg.run.seed, "dt_snap": cfg.run.dt_snap, "opening": cfg.hopper.opening,
             "recorded": cfg.run.total_time - cfg.run.discard_time, "region": region}
 

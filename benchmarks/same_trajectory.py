@@ -14,22 +14,17 @@ import argparse
 import difflib
 import sys
 
-import h5py
+from hopperhet.io import RunFile
 
 
 def datasets(path: str, groups=("particles", "observables")) -> dict:
-    out = {}
-    with h5py.File(path, "r") as f:
-        for g in groups:
-            f[g].visititems(lambda name, obj, g=g: out.__setitem__(f"{g}/{name}", obj[()])
-                            if isinstance(obj, h5py.Dataset) else None)
-    return out
+    with RunFile.open(path) as run:
+        return run.datasets(*groups)
 
 
 def config_text(path: str) -> str:
-    with h5py.File(path, "r") as f:
-        raw = f["parameters"].attrs["config_toml"]
-    return raw if isinstance(raw, str) else raw.decode()
+    with RunFile.open(path) as run:
+        return run.config_toml
 
 
 def main(argv=None) -> int:

@@ -2,7 +2,7 @@
 
 Parses the options into :class:`hopperhet.analysis.AnalysisSettings`, runs
 :func:`hopperhet.analysis.run_analysis` with a progress bar on stderr, writes RESULTS.h5 and
-RESULTS.summary.json, and prints the summary JSON on stdout.  Heavy modules (numpy, h5py,
+RESULTS.summary.json, and prints the summary JSON on stdout.  Heavy modules (numpy, HDF5,
 Taichi, the analysis) are imported inside the function, so ``hopperhet --help`` is instant.
 
 Exit codes: 0 done; 1 the input cannot be read or analysed; 2 a bad option (the message

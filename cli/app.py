@@ -1,6 +1,6 @@
 """Root of the ``hopperhet`` command line: registers the commands and nothing else.
 
-Each command module imports the heavy libraries (Taichi, h5py, matplotlib) inside its
+Each command module imports the heavy libraries (Taichi, HDF5, matplotlib) inside its
 function, so ``hopperhet --help`` answers without importing them.
 """
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Loads every RESULTS.h5 (one per run; runs at the same v_f within 10% are combined as
 seeds), makes the figures of :data:`hopperhet.figures.FIGURES` (or those of ``--only``)
 into OUTDIR, and, with ``--movie RUN.h5``, the movie of that run.  Progress goes to stderr,
-the list of written files to stdout.  matplotlib and h5py are imported inside the function,
+the list of written files to stdout.  matplotlib and HDF5 are imported inside the function,
 so ``hopperhet --help`` stays instant.
 
 Exit codes: 0 done; 1 an input cannot be read (not a results file, not the run of

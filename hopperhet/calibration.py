@@ -139,19 +139,17 @@ class CalibrationPoint:
 
 def measure_run(path) -> CalibrationPoint:
     """The calibration point of a finished hopper run file (its stored flow analysis)."""
-    import h5py
+    from hopperhet.io.runfile import RunFile
 
-    from hopperhet.simulation import read_config
-
-    config = read_config(path)
-    with h5py.File(path, "r") as h5:
-        text = h5["parameters"].attrs.get("flow_analysis_json")
+    with RunFile.open(path) as run:
+        config = SimulationConfig.from_toml(run.config_toml)
+        text = run.text("flow_analysis_json")
     if text is None:
         from hopperhet.simulation import analyze_flow
 
         flow = analyze_flow(path)
     else:
-        flow = json.loads(text if isinstance(text, str) else text.decode())
+        flow = json.loads(text)
     nan = math.nan
     num = lambda key: nan if flow.get(key) is None else float(flow[key])  # noqa: E731
     extra = {"region": flow.get("region"), "region_source": flow.get("region_source"),
@@ -414,12 +412,12 @@ def run_or_reuse(config: SimulationConfig, path, *, threads: int | None = None, 
         except Exception:  # noqa: BLE001 - an unreadable file is replaced
             same = False
         if same:
-            import h5py
+            from hopperhet.io.runfile import RunFile
 
-            with h5py.File(path, "r") as h5:
-                clog = h5["parameters"].attrs.get("clogged")
+            with RunFile.open(path) as run:
+                clog = run.text("clogged")
             if clog is not None:
-                raise ClogError(clog if isinstance(clog, str) else clog.decode())
+                raise ClogError(clog)
             if is_complete(path):
                 return "reused"
         if same:

@@ -6,7 +6,9 @@ present [F, N] bool; diameters [N] (d_s); times [F].  Absent disks may hold NaN.
 * :func:`free_surface`: the height of the dense pile's top (where re-inserted disks go).
 * :func:`accumulate_fields` / :class:`FieldSums` / :class:`FlowFields`: time-averaged
   velocity and packing-fraction fields on a rectangular grid, summable chunk by chunk.
-* :func:`region_velocity`: v_f(t), the mean velocity of the disks in a region per frame.
+* :func:`region_velocity`, :func:`flow_velocity`: v_f(t), the mean velocity of the disks in
+  a region per frame (the analysis uses :func:`flow_velocity` too, so the simulator's
+  measurement never imports :mod:`hopperhet.analysis`).
 * :func:`find_analysis_region`: the analysis region A from the time-averaged fields
   (MODEL.md: in the channel, ~2 d from the walls, away from the funnel and the free
   surface, where the time-averaged v_y is uniform within 10%).
@@ -20,8 +22,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from hopperhet.analysis.region import longest_true_run
 
 Region = tuple[float, float, float, float]
 
@@ -177,13 +177,25 @@ def region_velocity(positions: np.ndarray, velocities: np.ndarray, present: np.n
     v_f(t) = mean of v_i(t) over the disks i present with centres in the closed rectangle
     ``region`` = (x0, x1, y0, y1) at frame t.
     """
-    from hopperhet.analysis.flow import flow_velocity
-
     x0, x1, y0, y1 = region
     with np.errstate(invalid="ignore"):
         x, y = positions[..., 0], positions[..., 1]
         inside = np.asarray(present, bool) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
     return flow_velocity(velocities, np.all(np.isfinite(velocities), axis=-1), inside)
+
+
+def flow_velocity(velocities: np.ndarray, valid: np.ndarray, in_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """v_f(t) [F, 2] (NaN where no disk qualifies) and the number of disks used [F].
+
+    v_f(t) = (1/n(t)) sum_i v_i(t) over disks i present in A with a valid velocity.
+    """
+    use = valid & in_a
+    count = use.sum(axis=1)
+    total = np.where(use[..., None], velocities, 0.0).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v_f = total / count[:, None]
+    v_f[count == 0] = np.nan
+    return v_f, count
 
 
 # --------------------------------------------------------------------------- region A
@@ -286,6 +298,19 @@ def _row_mean(values: np.ndarray, weights: np.ndarray) -> np.ndarray:
     w = weights.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(w > 0, (values * weights).sum(axis=1) / w, np.nan)
+
+
+def longest_true_run(ok: np.ndarray) -> tuple[int, int]:
+    """(lo, hi): the first longest run of True in the 1D ``ok``, as ok[lo:hi]; (0, 0) if none."""
+    best, start = (0, 0), None
+    for k in range(len(ok) + 1):
+        if k < len(ok) and ok[k]:
+            start = k if start is None else start
+        elif start is not None:
+            if k - start > best[1] - best[0]:
+                best = (start, k)
+            start = None
+    return best
 
 
 def _best_rows(fields: FlowFields, cols, rows_ok, tolerance, min_samples):

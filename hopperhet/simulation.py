@@ -435,16 +435,13 @@ def run_simulation(config: SimulationConfig, output, *, overwrite: bool = False,
 
 
 def read_config(path) -> SimulationConfig:
-    """The configuration stored in a run file (:class:`hopperhet.io.h5md.FileError`, one line,
+    """The configuration stored in a run file (:class:`hopperhet.io.FileError`, one line,
     when the file cannot be read or holds none)."""
-    from hopperhet.io.h5md import FileError, open_hdf5
+    from hopperhet.io.runfile import RunFile
 
-    with open_hdf5(path, what="a hopperhet run file") as h5:
-        text = h5["parameters"].attrs.get("config_toml") if "parameters" in h5 else None
-        if text is None:
-            kind = "an analysis results file" if "summary_json" in h5.attrs else "no /parameters config_toml"
-            raise FileError(f"{path}: not a hopperhet run file ({kind})")
-    return SimulationConfig.from_toml(text if isinstance(text, str) else text.decode())
+    with RunFile.open(path) as run:
+        text = run.config_toml
+    return SimulationConfig.from_toml(text)
 
 
 def resume_simulation(output, *, extend_to: float | None = None, threads: int | None = None,
@@ -471,12 +468,10 @@ def resume_simulation(output, *, extend_to: float | None = None, threads: int | 
         sim.restore(_state_from_checkpoint(arrays, attrs), k)
         sim.deepest = float(attrs.get("deepest", -math.inf))
         f.set_config(config.to_toml())
-        import h5py  # noqa: F401  (history lives in /parameters)
-
-        history = {name: list(np.asarray(f._h5["parameters"][f"history_{name}"][: k + 1])) for name in HISTORY}
+        history = {name: list(values) for name, values in f.history(HISTORY, k + 1).items()}
         for name in HISTORY:  # drop what the killed run wrote past its checkpoint
             f.write_parameter_series(f"history_{name}", history[name], k + 1)
-        prov = json.loads(f.get_text("provenance_json"))
+        prov = f.provenance
         prov.setdefault("resumed", []).append({"from_time": config.run.sync_time(k), "command_line": command_line})
         runner = _Runner(sim, f, prov, progress, history)
         summary = _drive(sim, runner, k + 1)
@@ -488,12 +483,12 @@ def stored_state(path) -> tuple[SimulationConfig, int | None]:
     """A run file's configuration and the synchronisation index k of its current checkpoint
     (None: no checkpoint).  Reads the file only, so its modification time stays and it may be
     read-only."""
-    from hopperhet.io.h5md import CheckpointError, TrajectoryFile, open_hdf5
+    from hopperhet.io.runfile import CheckpointError, RunFile
 
-    config = read_config(path)
-    with open_hdf5(path, what="a hopperhet run file") as h5:
+    with RunFile.open(path) as run:
+        config = SimulationConfig.from_toml(run.config_toml)
         try:
-            _, attrs, _ = TrajectoryFile(h5).read_checkpoint()
+            _, attrs, _ = run.read_checkpoint()
         except CheckpointError:
             return config, None
     return config, int(attrs["k"])
@@ -545,10 +540,8 @@ def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> di
     from hopperhet.geometry import hopper_geometry
     from hopperhet.scenes import funnel_top
 
-    h5 = f._h5
-    par = h5["parameters"]
     h = config.hopper
-    hist = {k: np.asarray(par[f"history_{k}"][()]) for k in ("time", "exited", "vy_region")}
+    hist = f.history(("time", "exited", "vy_region"))
     out: dict = {"cell": FLOW_CELL, "discard_time": config.run.discard_time}
     try:
         onset = flow.steady_onset(hist["time"], hist["exited"], hist["vy_region"])
@@ -557,7 +550,7 @@ def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> di
     except ValueError as exc:
         out["steady_onset"] = {"error": str(exc)}
         t_onset = 0.0
-    times = np.asarray(h5["particles/disks/position/time"][: f.n_frames])
+    times = f.times()
     t_start = max(config.run.discard_time, t_onset)
     if len(times) and t_start > times[-1] - 0.5 * (times[-1] - times[0]):
         out["warning"] = (f"the filling transient (onset t = {t_onset:g}) covers more than half of the record; "
@@ -566,14 +559,14 @@ def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> di
     first = int(np.searchsorted(times, t_start - 1e-9))
     out["t_start"] = float(times[first]) if first < len(times) else math.nan
     out["frames_used"] = int(len(times) - first)
-    geometric = tuple(float(v) for v in par["analysis_region_geometry"][()]) \
-        if "analysis_region_geometry" in par else tuple(float(v) for v in par["analysis_region"][()])
-    hi = np.asarray(h5["particles/disks/box/hi"][()])
+    geometric = tuple(float(v) for v in f.parameter("analysis_region_geometry" if f.has_parameter(
+        "analysis_region_geometry") else "analysis_region"))
+    hi = f.box[1]
     grid = flow.Grid.uniform(-0.5 * h.width, 0.5 * h.width, 0.0, float(hi[1]), FLOW_CELL)
     geo = hopper_geometry(h.width, h.opening, h.funnel_angle, top=float(hi[1]))
     sums = None
     for a in range(first, len(times), FLOW_CHUNK):
-        pos, vel, present = _frames(h5, a, min(a + FLOW_CHUNK, len(times)))
+        pos, vel, present = _frames(f, a, min(a + FLOW_CHUNK, len(times)))
         part = flow.accumulate_fields(grid, pos, vel, diameter, present)
         sums = part if sums is None else sums + part
     region, source = geometric, "geometry"
@@ -599,7 +592,7 @@ def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> di
     vf = np.full((len(times), 2), np.nan)
     for a in range(0, len(times), FLOW_CHUNK):
         b = min(a + FLOW_CHUNK, len(times))
-        pos, vel, present = _frames(h5, a, b)
+        pos, vel, present = _frames(f, a, b)
         vf[a:b] = flow.region_velocity(pos, vel, present, region)[0]
     f.write_parameter_array("flow_vf", vf)
     steady_vy = vf[first:, 1]
@@ -615,11 +608,10 @@ def write_flow_analysis(f, config: SimulationConfig, diameter: np.ndarray) -> di
     return out
 
 
-def _frames(h5, a: int, b: int):
-    pos = np.asarray(h5["particles/disks/position/value"][a:b])
-    vel = np.asarray(h5["particles/disks/velocity/value"][a:b])
-    present = np.asarray(h5["observables/disks/present/value"][a:b]) != 0
-    return pos, vel, present
+def _frames(f, a: int, b: int):
+    """Positions, velocities and presence of frames a .. b-1 of the run file ``f``."""
+    frames = slice(a, b)
+    return f.positions(frames), f.velocities(frames), f.present(frames)
 
 
 def analyze_flow(path) -> dict:
@@ -631,5 +623,4 @@ def analyze_flow(path) -> dict:
     if config.scene != "hopper":
         raise ConfigError("scene", config.scene, "a hopper run file (the flow analysis is for the hopper)")
     with TrajectoryFile.open_append(path) as f:
-        diameter = np.asarray(f._h5["particles/disks/diameter"][()], dtype=np.float64)
-        return write_flow_analysis(f, config, diameter)
+        return write_flow_analysis(f, config, f.diameter)

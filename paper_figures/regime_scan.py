@@ -209,12 +209,12 @@ def simulate_command(scene: Scene, opening: float, protocol: Protocol, path: Pat
 
 def is_finished(path: Path) -> bool:
     """True when ``path`` is a finished run (its flow analysis is stored)."""
-    import h5py
+    from hopperhet.io import FileError, RunFile
 
     try:
-        with h5py.File(path, "r") as h5:
-            return "flow_analysis_json" in h5["parameters"].attrs
-    except (OSError, KeyError):
+        with RunFile.open(path) as run:
+            return run.text("flow_analysis_json") is not None
+    except FileError:
         return False
 
 
@@ -241,16 +241,14 @@ def simulate(scene: Scene, opening: float, protocol: Protocol, runs: Path) -> tu
 
 def flow_facts(path: Path, n: int) -> dict:
     """v_f and Q of the simulator's stored flow analysis, the exit count, passes per disk."""
-    import h5py
-
     from hopperhet.calibration import measure_run
+    from hopperhet.io import RunFile
 
     point = measure_run(path)
     finite = lambda v: float(v) if v is not None and math.isfinite(v) else None  # noqa: E731
-    with h5py.File(path, "r") as h5:
-        par = h5["parameters"]
-        exited = np.asarray(par["history_exited"][()])
-        times = np.asarray(par["history_time"][()])
+    with RunFile.open(path) as run:
+        history = run.history(("exited", "time"))
+    exited, times = history["exited"], history["time"]
     return {"v_f_sim": finite(point.v_f), "v_f_sim_err": finite(point.v_f_err), "Q": finite(point.Q),
             "Q_err": finite(point.Q_err),
             "exited_total": int(exited[-1]) if exited.size else None, "t_end": float(times[-1]) if times.size else None,

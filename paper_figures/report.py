@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import math
 import os
 import re
@@ -193,16 +192,11 @@ def _candidates(result, results_path: Path) -> list[Path]:
 
 
 def _read_run_file(path: Path) -> tuple[dict, dict]:
-    import tomllib
+    """(configuration, provenance) stored in a run file ({} for what it lacks)."""
+    from hopperhet.io.runfile import RunFile
 
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        attrs = f["parameters"].attrs if "parameters" in f else {}
-        text, prov = attrs.get("config_toml", ""), attrs.get("provenance_json", "")
-    text = text.decode() if isinstance(text, bytes) else str(text)
-    prov = prov.decode() if isinstance(prov, bytes) else str(prov)
-    return (tomllib.loads(text) if text else {}), (json.loads(prov) if prov else {})
+    with RunFile.open(path) as run:
+        return run.config_dict, run.provenance
 
 
 def _num(d: dict, key: str, kind=float):

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hopperhet.flow import flow_velocity  # noqa: F401  (v_f(t), shared with the simulator's flow measurement)
+
 
 def disk_velocities(positions: np.ndarray, times: np.ndarray, present: np.ndarray, reinserted: np.ndarray,
                     recorded: np.ndarray | None = None, source: str = "auto") -> tuple[np.ndarray, np.ndarray]:
@@ -51,20 +53,6 @@ def disk_velocities(positions: np.ndarray, times: np.ndarray, present: np.ndarra
         fix[ob] = (positions[bf, bi] - positions[bf - 1, bi]) / (t[bf] - t[bf - 1])[:, None]
     vel[f_idx, i_idx] = fix
     return vel, link | fwd
-
-
-def flow_velocity(velocities: np.ndarray, valid: np.ndarray, in_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """v_f(t) [F, 2] (NaN where no disk qualifies) and the number of disks used [F].
-
-    v_f(t) = (1/n(t)) sum_i v_i(t) over disks i present in A with a valid velocity.
-    """
-    use = valid & in_a
-    count = use.sum(axis=1)
-    total = np.where(use[..., None], velocities, 0.0).sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        v_f = total / count[:, None]
-    v_f[count == 0] = np.nan
-    return v_f, count
 
 
 def flow_subtracted_steps(positions: np.ndarray, times: np.ndarray, v_f: np.ndarray) -> np.ndarray:

@@ -16,19 +16,6 @@ import numpy as np
 Region = tuple[float, float, float, float]
 
 
-def longest_true_run(ok: np.ndarray) -> tuple[int, int]:
-    """(lo, hi): the first longest run of True in the 1D ``ok``, as ok[lo:hi]; (0, 0) if none."""
-    best, start = (0, 0), None
-    for k in range(len(ok) + 1):
-        if k < len(ok) and ok[k]:
-            start = k if start is None else start
-        elif start is not None:
-            if k - start > best[1] - best[0]:
-                best = (start, k)
-            start = None
-    return best
-
-
 def validate_region(region) -> Region:
     """Return ``region`` as a float 4-tuple (x0, x1, y0, y1); ValueError unless x0 < x1, y0 < y1, finite."""
     try:

@@ -1,6 +1,7 @@
 """The analysis result (:class:`AnalysisResult`) and its HDF5 / JSON files.
 
-HDF5 layout (fixed schema, read by the figures):
+The result maps to the plain tree of its file here; :mod:`hopperhet.io.results` writes and
+reads that tree.  HDF5 layout (fixed schema, read by the figures):
 
     attrs: hopperhet_version, input_path, input_sha256, settings_json, summary_json
     /grid/r [nr]  /grid/l [nl]  /grid/t0_frames [n_t0]  /region [4]
@@ -167,65 +168,51 @@ def summary_path(path: str | os.PathLike) -> str:
 
 def save_results(result: AnalysisResult, path: str | os.PathLike) -> None:
     """Write ``result`` to an HDF5 file at ``path`` (schema in the module docstring); overwrites."""
-    import h5py
+    from hopperhet.io.results import write_results_file
 
-    with h5py.File(path, "w") as f:
-        f.attrs["hopperhet_version"] = result.hopperhet_version
-        f.attrs["input_path"] = result.input_path
-        f.attrs["input_sha256"] = result.input_sha256
-        f.attrs["settings_json"] = json.dumps(result.settings, sort_keys=True)
-        f.attrs["summary_json"] = summary_json(result)
-        f["grid/r"] = result.r
-        f["grid/l"] = result.l
-        f["grid/t0_frames"] = np.asarray(result.t0_frames, dtype=np.int64)
-        f["region"] = np.asarray(result.region, dtype=np.float64)
-        f["flow/time"] = result.flow_time
-        f["flow/v_f"] = result.v_f
-        f["tau/mean"] = result.tau_mean
-        f["tau/censored_fraction"] = result.censored_fraction
-        f["tau/n_samples"] = np.asarray(result.n_samples, dtype=np.int64)
-        c = f.create_group("coarse")
-        c["m2"] = result.m2
-        c["xi"] = result.xi
-        c["xi_err"] = result.xi_err
-        for k in _PEAK_FLOATS:
-            c.attrs[k] = float(getattr(result, k))
-        c.attrs["r_c_valid"] = bool(result.r_c_valid)
-        c.attrs["r_c_bound"] = result.r_c_bound
-        c.attrs["r_c_reason"] = result.r_c_reason
-        n = f.create_group("null")
-        for k in _NULL_ARRAYS:
-            n[k] = getattr(result, k)
-        _write_dict(f.create_group("region_profile"), result.region_profile)
-        f.attrs["region_checks_json"] = json.dumps(to_jsonable(result.region_checks), sort_keys=True)
-        f.attrs["warnings_json"] = json.dumps(list(result.warnings))
-        if result.static_removed is not None:
-            _write_dict(f.create_group("static_removed"), result.static_removed)
-        f["hist/edges"] = result.hist_edges
-        f["hist/density"] = result.hist_density
-        m = f.create_group("maps")
-        m.attrs["frame"] = int(result.map_frame)
-        m["positions"] = result.map_positions
-        m["diameter"] = result.map_diameter
-        m["tau"] = result.map_tau
-        m["tau_cg"] = result.map_tau_cg
-        m["l"] = result.map_l
-        m["disk"] = np.asarray(result.map_disk, dtype=np.int64)
-        m["tau_c"] = np.asarray(result.map_tau_c, dtype=np.float64)
-        t = f.create_group("tau_c")
-        t["values"] = result.tau_c_values
-        t.attrs["mean"] = float(result.tau_c_mean)
-        t.attrs["mean_times_vf"] = float(result.tau_c_mean_times_vf)
-        g = f.create_group("msd")
-        g["lag_time"] = result.msd_lag_time
-        for name in GROUPS:
-            g[name] = result.msd[name]
-            g[f"count_{name}"] = np.asarray(result.msd_count[name], dtype=np.int64)
-        g.attrs["t_cross"] = float(result.t_cross)
-        g.attrs["exponent_short"] = float(result.exponent_short)
-        g.attrs["exponent_long"] = float(result.exponent_long)
-        g.attrs["window_short"] = np.asarray(result.window_short, dtype=np.float64)
-        g.attrs["window_long"] = np.asarray(result.window_long, dtype=np.float64)
+    datasets, attrs = _results_tree(result)
+    write_results_file(path, datasets, attrs)
+
+
+def _results_tree(result: AnalysisResult) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """``result`` as the plain tree of its file (:mod:`hopperhet.io.hdf5`): datasets by path,
+    attributes by group path."""
+    attrs: dict[str, dict[str, Any]] = {"": {
+        "hopperhet_version": result.hopperhet_version, "input_path": result.input_path,
+        "input_sha256": result.input_sha256, "settings_json": json.dumps(result.settings, sort_keys=True),
+        "summary_json": summary_json(result),
+        "region_checks_json": json.dumps(to_jsonable(result.region_checks), sort_keys=True),
+        "warnings_json": json.dumps(list(result.warnings))}}
+    datasets: dict[str, Any] = {
+        "grid/r": result.r, "grid/l": result.l, "grid/t0_frames": np.asarray(result.t0_frames, dtype=np.int64),
+        "region": np.asarray(result.region, dtype=np.float64),
+        "flow/time": result.flow_time, "flow/v_f": result.v_f,
+        "tau/mean": result.tau_mean, "tau/censored_fraction": result.censored_fraction,
+        "tau/n_samples": np.asarray(result.n_samples, dtype=np.int64),
+        "coarse/m2": result.m2, "coarse/xi": result.xi, "coarse/xi_err": result.xi_err}
+    attrs["coarse"] = {**{k: float(getattr(result, k)) for k in _PEAK_FLOATS}, "r_c_valid": bool(result.r_c_valid),
+                       "r_c_bound": result.r_c_bound, "r_c_reason": result.r_c_reason}
+    attrs["null"] = {}
+    datasets.update({f"null/{k}": getattr(result, k) for k in _NULL_ARRAYS})
+    _dict_to_tree("region_profile", result.region_profile, datasets, attrs)
+    if result.static_removed is not None:
+        _dict_to_tree("static_removed", result.static_removed, datasets, attrs)
+    datasets.update({"hist/edges": result.hist_edges, "hist/density": result.hist_density,
+                     "maps/positions": result.map_positions, "maps/diameter": result.map_diameter,
+                     "maps/tau": result.map_tau, "maps/tau_cg": result.map_tau_cg, "maps/l": result.map_l,
+                     "maps/disk": np.asarray(result.map_disk, dtype=np.int64),
+                     "maps/tau_c": np.asarray(result.map_tau_c, dtype=np.float64),
+                     "tau_c/values": result.tau_c_values, "msd/lag_time": result.msd_lag_time})
+    attrs["maps"] = {"frame": int(result.map_frame)}
+    attrs["tau_c"] = {"mean": float(result.tau_c_mean), "mean_times_vf": float(result.tau_c_mean_times_vf)}
+    for name in GROUPS:
+        datasets[f"msd/{name}"] = result.msd[name]
+        datasets[f"msd/count_{name}"] = np.asarray(result.msd_count[name], dtype=np.int64)
+    attrs["msd"] = {"t_cross": float(result.t_cross), "exponent_short": float(result.exponent_short),
+                    "exponent_long": float(result.exponent_long),
+                    "window_short": np.asarray(result.window_short, dtype=np.float64),
+                    "window_long": np.asarray(result.window_long, dtype=np.float64)}
+    return datasets, attrs
 
 
 _PEAK_FLOATS = ("r_c", "r_c_err", "r_c_grid", "xi_star", "xi_star_err", "xi_excess_star", "xi_excess_star_err",
@@ -233,20 +220,24 @@ _PEAK_FLOATS = ("r_c", "r_c_err", "r_c_grid", "xi_star", "xi_star_err", "xi_exce
 _NULL_ARRAYS = ("m2_null", "xi_null", "xi_null_sd", "xi_null_samples", "xi_excess", "xi_excess_err")
 
 
-def _write_dict(group, values: dict) -> None:
-    """Arrays as datasets, everything else as attributes (strings, numbers, booleans)."""
+def _dict_to_tree(group: str, values: dict, datasets: dict, attrs: dict) -> None:
+    """``values`` as the group ``group``: arrays as datasets, lists and tuples as f64 datasets,
+    everything else (strings, numbers, booleans) as its attributes."""
+    attrs[group] = {}
     for k, v in values.items():
         if isinstance(v, np.ndarray) and v.ndim > 0:
-            group[k] = v
+            datasets[f"{group}/{k}"] = v
         elif isinstance(v, (list, tuple)):
-            group[k] = np.asarray(v, dtype=np.float64)
+            datasets[f"{group}/{k}"] = np.asarray(v, dtype=np.float64)
         else:
-            group.attrs[k] = v
+            attrs[group][k] = v
 
 
-def _read_dict(group) -> dict:
-    out = {k: np.asarray(group[k][()]) for k in group.keys()}
-    for k, v in group.attrs.items():
+def _dict_from_tree(group: str, datasets: dict, attrs: dict) -> dict:
+    """The dict :func:`_dict_to_tree` stored as ``group``."""
+    prefix = group + "/"
+    out = {k[len(prefix):]: v for k, v in datasets.items() if k.startswith(prefix) and "/" not in k[len(prefix):]}
+    for k, v in attrs[group].items():
         out[k] = _str(v) if isinstance(v, (bytes, str)) else (bool(v) if isinstance(v, np.bool_) else
                                                                 float(v) if isinstance(v, np.floating) else v)
     return out
@@ -264,53 +255,51 @@ def _str(v) -> str:
 
 def load_results(path: str | os.PathLike) -> AnalysisResult:
     """Read an :class:`AnalysisResult` written by :func:`save_results`
-    (:class:`hopperhet.io.h5md.FileError`, one line, for a file that is not one)."""
-    from hopperhet.io.h5md import FileError, open_hdf5
+    (:class:`hopperhet.io.FileError`, one line, for a file that is not one)."""
+    from hopperhet.io.results import read_results_file
 
-    with open_hdf5(path, what="a hopperhet analysis results file") as f:
-        if "summary_json" not in f.attrs:
-            kind = "a run file: analyse it first" if "h5md" in f else "no summary_json attribute"
-            raise FileError(f"{os.fspath(path)}: not a hopperhet analysis results file ({kind})")
-        a = lambda key: np.asarray(f[key][()])  # noqa: E731
-        summary = json.loads(_str(f.attrs["summary_json"]))
-        c, t, g, m = f["coarse"].attrs, f["tau_c"].attrs, f["msd"].attrs, f["maps"]
-        nan = float("nan")
+    datasets, attrs = read_results_file(path)
+    a = datasets.__getitem__
+    root, c, t, g = attrs[""], attrs["coarse"], attrs["tau_c"], attrs["msd"]
+    summary = json.loads(_str(root["summary_json"]))
+    nan = float("nan")
 
-        def from_summary(key, default=nan):
-            v = summary.get(key)
-            return default if v is None else v
+    def from_summary(key, default=nan):
+        v = summary.get(key)
+        return default if v is None else v
 
-        return AnalysisResult(
-            r=a("grid/r"), l=a("grid/l"), t0_frames=a("grid/t0_frames"),
-            region=tuple(float(x) for x in a("region")),
-            flow_time=a("flow/time"), v_f=a("flow/v_f"),
-            tau_mean=a("tau/mean"), censored_fraction=a("tau/censored_fraction"), n_samples=a("tau/n_samples"),
-            m2=a("coarse/m2"), xi=a("coarse/xi"), xi_err=a("coarse/xi_err"),
-            r_c=float(c["r_c"]), r_c_err=float(c["r_c_err"]), r_c_grid=float(c["r_c_grid"]),
-            xi_star=float(c["xi_star"]), xi_star_err=float(c["xi_star_err"]),
-            hist_edges=a("hist/edges"), hist_density=a("hist/density"),
-            map_frame=int(m.attrs["frame"]), map_positions=a("maps/positions"), map_diameter=a("maps/diameter"),
-            map_tau=a("maps/tau"), map_tau_cg=a("maps/tau_cg"), map_l=a("maps/l"),
-            tau_c_values=a("tau_c/values"), tau_c_mean=float(t["mean"]), tau_c_mean_times_vf=float(t["mean_times_vf"]),
-            msd_lag_time=a("msd/lag_time"),
-            msd={n: a(f"msd/{n}") for n in GROUPS}, msd_count={n: a(f"msd/count_{n}") for n in GROUPS},
-            t_cross=float(g["t_cross"]), exponent_short=float(g["exponent_short"]),
-            exponent_long=float(g["exponent_long"]),
-            window_short=tuple(float(x) for x in g["window_short"]),
-            window_long=tuple(float(x) for x in g["window_long"]),
-            v_f_mean=float(from_summary("v_f_mean")),
-            censored_fraction_at_r_c=float(from_summary("censored_fraction_at_r_c")),
-            n_t0=int(from_summary("n_t0", 0)), n_disks_in_A_mean=float(from_summary("n_disks_in_A_mean")),
-            settings=json.loads(_str(f.attrs["settings_json"])),
-            input_path=_str(f.attrs["input_path"]), input_sha256=_str(f.attrs["input_sha256"]),
-            hopperhet_version=_str(f.attrs["hopperhet_version"]),
-            **({"map_disk": a("maps/disk"), "map_tau_c": a("maps/tau_c")} if "disk" in m else {}),
-            **({k: float(c[k]) for k in _PEAK_FLOATS[5:] if k in c}),
-            **({"r_c_valid": bool(c["r_c_valid"]), "r_c_bound": _str(c["r_c_bound"]),
-                "r_c_reason": _str(c["r_c_reason"])} if "r_c_valid" in c else {}),
-            **({k: a(f"null/{k}") for k in _NULL_ARRAYS} if "null" in f else {}),
-            **({"region_profile": _read_dict(f["region_profile"])} if "region_profile" in f else {}),
-            region_checks=json.loads(_str(f.attrs.get("region_checks_json", "{}"))),
-            warnings=tuple(json.loads(_str(f.attrs.get("warnings_json", "[]")))),
-            static_removed=_read_dict(f["static_removed"]) if "static_removed" in f else None,
-        )
+    return AnalysisResult(
+        r=a("grid/r"), l=a("grid/l"), t0_frames=a("grid/t0_frames"),
+        region=tuple(float(x) for x in a("region")),
+        flow_time=a("flow/time"), v_f=a("flow/v_f"),
+        tau_mean=a("tau/mean"), censored_fraction=a("tau/censored_fraction"), n_samples=a("tau/n_samples"),
+        m2=a("coarse/m2"), xi=a("coarse/xi"), xi_err=a("coarse/xi_err"),
+        r_c=float(c["r_c"]), r_c_err=float(c["r_c_err"]), r_c_grid=float(c["r_c_grid"]),
+        xi_star=float(c["xi_star"]), xi_star_err=float(c["xi_star_err"]),
+        hist_edges=a("hist/edges"), hist_density=a("hist/density"),
+        map_frame=int(attrs["maps"]["frame"]), map_positions=a("maps/positions"), map_diameter=a("maps/diameter"),
+        map_tau=a("maps/tau"), map_tau_cg=a("maps/tau_cg"), map_l=a("maps/l"),
+        tau_c_values=a("tau_c/values"), tau_c_mean=float(t["mean"]), tau_c_mean_times_vf=float(t["mean_times_vf"]),
+        msd_lag_time=a("msd/lag_time"),
+        msd={n: a(f"msd/{n}") for n in GROUPS}, msd_count={n: a(f"msd/count_{n}") for n in GROUPS},
+        t_cross=float(g["t_cross"]), exponent_short=float(g["exponent_short"]),
+        exponent_long=float(g["exponent_long"]),
+        window_short=tuple(float(x) for x in g["window_short"]),
+        window_long=tuple(float(x) for x in g["window_long"]),
+        v_f_mean=float(from_summary("v_f_mean")),
+        censored_fraction_at_r_c=float(from_summary("censored_fraction_at_r_c")),
+        n_t0=int(from_summary("n_t0", 0)), n_disks_in_A_mean=float(from_summary("n_disks_in_A_mean")),
+        settings=json.loads(_str(root["settings_json"])),
+        input_path=_str(root["input_path"]), input_sha256=_str(root["input_sha256"]),
+        hopperhet_version=_str(root["hopperhet_version"]),
+        **({"map_disk": a("maps/disk"), "map_tau_c": a("maps/tau_c")} if "maps/disk" in datasets else {}),
+        **({k: float(c[k]) for k in _PEAK_FLOATS[5:] if k in c}),
+        **({"r_c_valid": bool(c["r_c_valid"]), "r_c_bound": _str(c["r_c_bound"]),
+            "r_c_reason": _str(c["r_c_reason"])} if "r_c_valid" in c else {}),
+        **({k: a(f"null/{k}") for k in _NULL_ARRAYS} if "null" in attrs else {}),
+        **({"region_profile": _dict_from_tree("region_profile", datasets, attrs)} if "region_profile" in attrs
+           else {}),
+        region_checks=json.loads(_str(root.get("region_checks_json", "{}"))),
+        warnings=tuple(json.loads(_str(root.get("warnings_json", "[]")))),
+        static_removed=_dict_from_tree("static_removed", datasets, attrs) if "static_removed" in attrs else None,
+    )

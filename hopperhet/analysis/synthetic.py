@@ -172,31 +172,25 @@ def write_h5md(traj: Trajectory, path, *, step_interval: int = 1) -> None:
     position/velocity as time-dependent elements, present (i8) and reinsertions (i32, 0/1)
     as observables, diameter, and ``/parameters/analysis_region`` when ``traj.region`` is set.
     """
-    import h5py
+    from hopperhet.io.hdf5 import write_tree
 
-    n_frames = traj.n_frames
-    step = np.arange(n_frames, dtype=np.int64) * step_interval
-    with h5py.File(path, "w") as f:
-        h = f.create_group("h5md")
-        h.attrs["version"] = np.array([1, 1], dtype=np.int32)
-        h.create_group("author").attrs["name"] = "hopperhet.analysis.synthetic"
-        h.create_group("creator").attrs.update({"name": "hopperhet", "version": "0"})
-        p = f.create_group("particles/disks")
+    step = np.arange(traj.n_frames, dtype=np.int64) * step_interval
+    datasets = {}
 
-        def element(parent, name, value):
-            g = parent.create_group(name)
-            g["step"] = step
-            g["time"] = traj.times
-            g["value"] = value
+    def element(where, value):
+        datasets.update({f"{where}/step": step, f"{where}/time": traj.times, f"{where}/value": value})
 
-        element(p, "position", traj.positions)
-        if traj.velocities is not None:
-            element(p, "velocity", traj.velocities)
-        if traj.diameters is not None:
-            p["diameter"] = traj.diameters
-        o = f.create_group("observables/disks")
-        element(o, "present", traj.present_mask().astype(np.int8))
-        element(o, "reinsertions", traj.reinserted_mask().astype(np.int32))
-        par = f.create_group("parameters")
-        if traj.region is not None:
-            par["analysis_region"] = np.asarray(traj.region, dtype=np.float64)
+    element("particles/disks/position", traj.positions)
+    if traj.velocities is not None:
+        element("particles/disks/velocity", traj.velocities)
+    if traj.diameters is not None:
+        datasets["particles/disks/diameter"] = traj.diameters
+    element("observables/disks/present", traj.present_mask().astype(np.int8))
+    element("observables/disks/reinsertions", traj.reinserted_mask().astype(np.int32))
+    if traj.region is not None:
+        datasets["parameters/analysis_region"] = np.asarray(traj.region, dtype=np.float64)
+    attrs = {"h5md": {"version": np.array([1, 1], dtype=np.int32)},
+             "h5md/author": {"name": "hopperhet.analysis.synthetic"},
+             "h5md/creator": {"name": "hopperhet", "version": "0"},
+             "particles/disks": {}, "observables/disks": {}, "parameters": {}}
+    write_tree(path, datasets, attrs)

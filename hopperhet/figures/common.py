@@ -15,7 +15,6 @@ Nothing here prints; the callers report progress through their own callbacks.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -211,23 +210,10 @@ def _read_run_parameters(path: str) -> tuple[dict, dict] | None:
     if not path or not os.path.isfile(path):
         return None
     try:
-        import tomllib
+        from hopperhet.io.runfile import RunFile
 
-        import h5py
-
-        if not h5py.is_hdf5(path):
-            return None
-        with h5py.File(path, "r") as f:
-            if "parameters" not in f:
-                return {}, {}
-            attrs = f["parameters"].attrs
-            text = attrs.get("config_toml", "")
-            prov = attrs.get("provenance_json", "")
-        text = text.decode() if isinstance(text, bytes) else str(text)
-        prov = prov.decode() if isinstance(prov, bytes) else str(prov)
-        config = tomllib.loads(text) if text else {}
-        provenance = json.loads(prov) if prov else {}
-        return config, provenance
+        with RunFile.open(path) as run:
+            return run.config_dict, run.provenance
     except Exception:  # an unreadable run file only costs the caption its details
         return None
 

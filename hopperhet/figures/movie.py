@@ -32,32 +32,21 @@ class MovieError(ValueError):
 
 def _read_frames(path, frames_wanted: Callable[[int, np.ndarray], np.ndarray]):
     """(frame indices, times [K], positions [K, N, 2], present [K, N], diameter [N]) of a run file."""
-    import h5py
+    from hopperhet.io import FileError, RunFile
 
     try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise MovieError(f"{path}: cannot be read as a run file ({exc})") from None
-    with f:
-        groups = [k for k in f.get("particles", {}).keys()] if "particles" in f else []
-        if not groups:
-            raise MovieError(f"{path}: no /particles group: not a run file")
-        name = "disks" if "disks" in groups else groups[0]
-        el = f[f"particles/{name}/position"]
-        times_all = np.asarray(el["time"][()], dtype=np.float64)
-        n = min(len(times_all), el["value"].shape[0])
-        frames = np.asarray(frames_wanted(n, times_all[:n]), dtype=np.int64)
-        positions = np.asarray(el["value"][frames], dtype=np.float64)
+        with RunFile.open(path) as run:
+            times_all = run.times()
+            frames = np.asarray(frames_wanted(len(times_all), times_all), dtype=np.int64)
+            positions = run.positions(frames)
+            present = run.present(frames)
+            diameter = run.diameter
+    except FileError as exc:
+        raise MovieError(str(exc)) from None
+    if present is None:
         present = np.ones(positions.shape[:2], bool)
-        obs = f.get(f"observables/{name}/present")
-        if obs is not None and obs["value"].shape[0] >= n:
-            present = np.asarray(obs["value"][frames]) != 0
-        d = f.get(f"particles/{name}/diameter")
-        if d is None:
-            diameter = np.ones(positions.shape[1])
-        else:
-            d = d["value"][0] if hasattr(d, "keys") else d[()]
-            diameter = np.broadcast_to(np.asarray(d, dtype=np.float64), positions.shape[1:2]).copy()
+    if diameter is None:
+        diameter = np.ones(positions.shape[1])
     return frames, times_all[frames], positions, present, diameter
 
 

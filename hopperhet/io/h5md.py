@@ -1,6 +1,7 @@
 """The run file: an H5MD 1.1 trajectory of the disks, its observables, parameters and checkpoints.
 
-Layout (read as-is by the analysis code)::
+This module writes it (:class:`TrajectoryFile`); :class:`hopperhet.io.runfile.RunFile` reads
+it back.  Layout (read as-is by the analysis code)::
 
     /h5md                      attrs version = [1, 1]; groups author (attr name), creator (attrs name, version)
     /particles/disks/box       attrs dimension = 2, boundary = ["none", "none"]; datasets edges [2], lo [2], hi [2]
@@ -37,7 +38,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +47,9 @@ import numpy as np
 from h5py import h5s
 
 import hopperhet
+from hopperhet.io.hdf5 import FileError, open_hdf5  # noqa: F401  (also imported from here)
+from hopperhet.io.runfile import (CHECKPOINT, DISKS, N_FRAMES_ATTR, OBSERVABLES, PARAMETERS, SLOTS,  # noqa: F401
+                                  CheckpointError, RunFile, _current_slot)
 
 H5MD_VERSION = (1, 1)
 #: Target size of one value chunk in bytes (the frame axis is chunked to reach it).
@@ -55,15 +58,9 @@ CHUNK_BYTES = 64 * 1024
 MAX_CHUNK_FRAMES = 1024
 #: Frames in one chunk of a step or time dataset.
 TIME_CHUNK = 1024
-#: Checkpoint slot names, written alternately.
-SLOTS = ("a", "b")
-#: Slot attribute holding the number of frames written when the checkpoint was taken.
-N_FRAMES_ATTR = "n_frames"
 
-_DISKS = "/particles/disks"
-_DISK_OBS = "/observables/disks"
-_SCENE_OBS = "/observables"
-_PARAMETERS = "/parameters"
+_DISKS = f"/particles/{DISKS}"
+_DISK_OBS = f"{OBSERVABLES}/{DISKS}"
 _CONFIG = "config"  # /parameters/config
 _RESERVED_PARAMETERS = (_CONFIG, "units")  # groups of /parameters, not names for parameter datasets
 #: The unit symbols of the ``unit`` attributes (written to /parameters/units).
@@ -73,44 +70,6 @@ TIME_UNIT = "t_g"
 #: The ``absent`` attribute of /particles/disks: how a disk outside the hopper is stored.
 ABSENT_DISKS = ("NaN: a disk that is not in the hopper (waiting for re-insertion; /observables/disks/present = 0) "
                 "has NaN position and velocity in that frame")
-_CHECKPOINT = "/checkpoint"
-
-
-class CheckpointError(RuntimeError):
-    """The run file holds no valid checkpoint to resume from."""
-
-
-class FileError(ValueError):
-    """A file cannot be read as what it should be; the message is one line naming the file."""
-
-
-_TRUNCATED = re.compile(r"truncated file: eof = (\d+).*stored_eof = (\d+)")
-
-
-def open_hdf5(path, mode: str = "r", *, what: str = "an HDF5 file") -> h5py.File:
-    """``h5py.File(path, mode)``, with every failure to open an existing file as one
-    :class:`FileError` line: missing, not HDF5, truncated (how many of its bytes are there),
-    locked or otherwise unreadable.  ``what`` names the expected kind, with its article."""
-    path = os.fspath(path)
-    if mode in ("r", "r+") and not os.path.exists(path):
-        raise FileError(f"{path}: no such file")
-    if mode in ("r", "r+") and os.path.isdir(path):
-        raise FileError(f"{path}: a directory, not {what}")
-    try:
-        return h5py.File(path, mode)
-    except OSError as exc:
-        text = str(exc)
-        cut = _TRUNCATED.search(text)
-        if cut:
-            have, want = int(cut.group(1)), int(cut.group(2))
-            raise FileError(f"{path}: truncated HDF5 file ({have:,} of its {want:,} bytes; an interrupted copy or "
-                            f"download?)") from None
-        if "signature not found" in text:
-            raise FileError(f"{path}: not an HDF5 file (so not {what})") from None
-        if "lock" in text.lower():
-            raise FileError(f"{path}: locked by another process (is a run still writing it?)") from None
-        raise FileError(f"{path}: cannot be opened as {what} ({text.splitlines()[0] if text else exc!r})") from None
-
 
 def peek_time(path) -> tuple[float, float] | None:
     """(simulated time reached, total time) of a run file that another process may be writing
@@ -124,7 +83,7 @@ def peek_time(path) -> tuple[float, float] | None:
 
     try:
         with h5py.File(path, "r", locking=False) as h5:
-            parameters = h5[_PARAMETERS]
+            parameters = h5[PARAMETERS]
             text = parameters.attrs["config_toml"]
             total = float(tomllib.loads(text.decode() if isinstance(text, bytes) else text)["run"]["total_time"])
             history = parameters.get("history_time")
@@ -274,8 +233,9 @@ class _Series:
             column.resize(n_frames)
 
 
-class TrajectoryFile:
-    """An open hopperhet run file (H5MD 1.1).  Make one with :meth:`create` or :meth:`open_append`.
+class TrajectoryFile(RunFile):
+    """An open hopperhet run file (H5MD 1.1), for writing.  Make one with :meth:`create` or
+    :meth:`open_append`.  It reads what it holds as a :class:`~hopperhet.io.runfile.RunFile`.
 
     Positions are in d_s, velocities in d_s / sqrt(d_s / g), times in sqrt(d_s / g).
     Use as a context manager, or call :meth:`close`.
@@ -283,12 +243,12 @@ class TrajectoryFile:
 
     def __init__(self, h5: h5py.File):
         """Wrap an open h5py file that already has the run-file layout (internal)."""
-        self._h5 = h5
+        super().__init__(h5, DISKS)
         self._n_disks = int(h5[_DISKS]["species"].shape[0])
         self._position = _Series(h5[_DISKS]["position"])
         self._velocity = _Series(h5[_DISKS]["velocity"])
         self._disk_obs = {k: _Series(g) for k, g in h5[_DISK_OBS].items()}
-        self._scene_obs = {k: _Series(g) for k, g in h5[_SCENE_OBS].items() if k != "disks"}
+        self._scene_obs = {k: _Series(g) for k, g in h5[OBSERVABLES].items() if k != "disks"}
         self._n_frames = min(min(s.lengths()) for s in self._series())
         self._parameter_series: dict[str, h5py.Dataset] = {}  # checked by write_parameter_series
 
@@ -356,17 +316,9 @@ class TrajectoryFile:
 
     # ----------------------------------------------------------------- frames
     @property
-    def path(self) -> Path:
-        return Path(self._h5.filename)
-
-    @property
     def n_frames(self) -> int:
         """Number of complete frames: the shortest length over all frame datasets."""
         return self._n_frames
-
-    @property
-    def n_disks(self) -> int:
-        return self._n_disks
 
     @property
     def disk_observables(self) -> dict[str, np.dtype]:
@@ -438,20 +390,14 @@ class TrajectoryFile:
         _check_name(name, "parameter")
         if not isinstance(text, str):
             raise ValueError(f"text for {name!r} is a {type(text).__name__}; expected a str")
-        self._h5[_PARAMETERS].attrs[name] = text
+        self._h5[PARAMETERS].attrs[name] = text
         self._h5.flush()
-
-    def get_text(self, name: str) -> str:
-        """The string attribute ``name`` of /parameters."""
-        self._require_open()
-        value = self._h5[_PARAMETERS].attrs[name]
-        return value.decode("utf-8") if isinstance(value, bytes) else str(value)
 
     def set_config(self, config_toml: str) -> None:
         """(Re)write the configuration: the ``config_toml`` attribute of /parameters and its
         key-by-key copy /parameters/config; then flush."""
         self._require_open()
-        _write_config(self._h5[_PARAMETERS], config_toml)
+        _write_config(self._h5[PARAMETERS], config_toml)
         self._h5.flush()
 
     def write_parameter_array(self, name: str, array) -> None:
@@ -460,7 +406,7 @@ class TrajectoryFile:
         _check_parameter_name(name)
         array = np.asarray(array)
         _numeric_dtype(array.dtype, f"parameter {name!r}")
-        group = self._h5[_PARAMETERS]
+        group = self._h5[PARAMETERS]
         if name in group:
             del group[name]
         self._parameter_series.pop(name, None)
@@ -479,7 +425,7 @@ class TrajectoryFile:
         ds = self._parameter_series.get(name)
         if ds is None:  # first call for this name on this open file: check or make the dataset
             _check_parameter_name(name)
-            group = self._h5[_PARAMETERS]
+            group = self._h5[PARAMETERS]
             ds = group.get(name)
             if ds is not None and (ds.maxshape[0] is not None or ds.dtype != np.float64 or ds.ndim != 1):
                 del group[name]
@@ -508,7 +454,7 @@ class TrajectoryFile:
         """
         self._require_open()
         arrays, attrs = self._checked_checkpoint(arrays, attrs, n_frames)
-        root = self._h5.require_group(_CHECKPOINT)
+        root = self._h5.require_group(CHECKPOINT)
         current = _current_slot(root)
         slot = SLOTS[1] if current == SLOTS[0] else SLOTS[0]
         self._write_slot(root.require_group(slot), arrays, {**attrs, N_FRAMES_ATTR: int(n_frames)})
@@ -557,37 +503,10 @@ class TrajectoryFile:
     def _mark_current(root: h5py.Group, slot: str) -> None:
         root.attrs.modify("current", np.bytes_(slot.encode()))
 
-    def read_checkpoint(self) -> tuple[dict[str, np.ndarray], dict, int]:
-        """The current checkpoint: (arrays, attrs, n_frames).  Raises CheckpointError if there is none."""
-        self._require_open()
-        root = self._h5.get(_CHECKPOINT)
-        slot = _current_slot(root) if root is not None else None
-        if slot is None:
-            raise CheckpointError(f"{self.path} holds no checkpoint to resume from")
-        group = root[slot]
-        arrays = {name: np.asarray(dataset[()]) for name, dataset in group.items()}
-        attrs = {name: _python_scalar(value) for name, value in group.attrs.items()}
-        return arrays, attrs, int(attrs.pop(N_FRAMES_ATTR))
-
     # ----------------------------------------------------------------- closing
     def flush(self) -> None:
         self._require_open()
         self._h5.flush()
-
-    def close(self) -> None:
-        """Flush and close the file; closing twice is harmless."""
-        if self._h5.id.valid:
-            self._h5.close()
-
-    def __enter__(self) -> "TrajectoryFile":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def _require_open(self) -> None:
-        if not self._h5.id.valid:
-            raise ValueError("the run file is closed")
 
 
 def _set_attr(attrs: h5py.AttributeManager, name: str, value) -> None:
@@ -600,21 +519,6 @@ def _set_attr(attrs: h5py.AttributeManager, name: str, value) -> None:
         attrs.modify(name, value)
     else:
         attrs.create(name, value, dtype=dtype)
-
-
-def _current_slot(root: h5py.Group) -> str | None:
-    """Slot named by the ``current`` attribute of /checkpoint, None if unset."""
-    value = root.attrs.get("current")
-    if value is None:
-        return None
-    slot = value.decode() if isinstance(value, bytes) else str(value)
-    return slot if slot in SLOTS and slot in root else None
-
-
-def _python_scalar(value):
-    if isinstance(value, bytes):
-        return value.decode("utf-8")
-    return value.item() if isinstance(value, np.generic) else value
 
 
 @dataclass(frozen=True)
@@ -683,13 +587,13 @@ class _Layout:
         disks.attrs["absent"] = ABSENT_DISKS
         for key, unit in (("position", "d_s"), ("velocity", f"d_s {TIME_UNIT}-1")):
             _Series.create(disks, key, np.dtype(np.float64), (len(self.species), 2), self.gzip, unit)
-        observables = h5.create_group(_SCENE_OBS)
+        observables = h5.create_group(OBSERVABLES)
         disk_obs = observables.create_group("disks")
         for key, (dtype, shape) in self.disk.items():
             _Series.create(disk_obs, key, dtype, shape, self.gzip, self.units.get(key))
         for key, (dtype, shape) in self.scene.items():
             _Series.create(observables, key, dtype, shape, self.gzip, self.units.get(key), self.columns.get(key))
-        parameters = h5.create_group(_PARAMETERS)
+        parameters = h5.create_group(PARAMETERS)
         _write_config(parameters, self.config_toml)
         parameters.attrs["provenance_json"] = self.provenance_json
         units = parameters.create_group("units")
