@@ -79,8 +79,9 @@ def log_slope(t: np.ndarray, y: np.ndarray) -> float:
     return float(np.polyfit(np.log(t[ok]), np.log(y[ok]), 1)[0]) if ok.sum() >= 3 else math.nan
 
 
-#: r at which every run's xi and excess are compared (the paper's r_c at v_f = 0.45, and 1 d).
-COMMON_R = (0.45, 1.0)
+#: r at which every run's xi and excess are compared (the paper's r_c at v_f = 0.45, 1 d, and
+#: the default grid's end, where the paper's argmax of xi falls here).
+COMMON_R = (0.45, 1.0, 1.5)
 
 
 def min_local_slope(t: np.ndarray, y: np.ndarray, lo: float, hi: float) -> float:
