@@ -1,11 +1,31 @@
 """benchmarks/bench_error.py in its quick form: the tables are complete, the errors are sane, and a
 second call re-uses the run files."""
+import importlib
+import importlib.util
 import json
 import math
+import sys
+from pathlib import Path
 
 import pytest
 
-from benchmarks import bench_error
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _bench_error():
+    """benchmarks.bench_error, the benchmarks package imported from its folder: it is not
+    installed, and putting the repository root on sys.path would shadow the installed
+    hopperhet (whose cli subpackage lives in cli/ there) with its source folder."""
+    if "benchmarks" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("benchmarks", BENCHMARKS / "__init__.py",
+                                                      submodule_search_locations=[str(BENCHMARKS)])
+        package = importlib.util.module_from_spec(spec)
+        sys.modules["benchmarks"] = package
+        spec.loader.exec_module(package)
+    return importlib.import_module("benchmarks.bench_error")
+
+
+bench_error = _bench_error()
 
 
 @pytest.fixture(scope="module")
