@@ -75,3 +75,31 @@ def test_resume_refuses_a_file_that_is_no_run_file_in_one_line(files, kind, frag
 def test_figures_refuse_a_file_that_is_no_results_file_in_one_line(files, kind, fragment, tmp_path):
     result = CliRunner().invoke(app, ["figures", str(files[kind]), "-o", str(tmp_path / "figs")])
     _one_line_error(result, files[kind], fragment)
+
+
+def test_a_file_of_a_newer_format_is_refused_in_one_line(files, tmp_path):
+    """A run or results file written by a later hopperhet (a format_version above this one's)
+    is refused by every command that reads it, the file untouched; this hopperhet's files say
+    their format."""
+    import h5py
+
+    from hopperhet.io.results import RESULTS_FORMAT
+    from hopperhet.io.runfile import RUN_FORMAT
+
+    with h5py.File(files["results"], "r") as f:
+        assert f.attrs["format_version"] == RESULTS_FORMAT
+    run, results = tmp_path / "newer_run.h5", tmp_path / "newer_results.h5"
+    shutil.copy(files["run"], run)
+    shutil.copy(files["results"], results)
+    with h5py.File(run, "a") as f:
+        f["parameters"].attrs["format_version"] = RUN_FORMAT + 1
+    with h5py.File(results, "a") as f:
+        f.attrs["format_version"] = RESULTS_FORMAT + 1
+    before = run.read_bytes()
+    for command, path in ((["analyze", str(run), "-o", str(tmp_path / "out.h5")], run),
+                          (["simulate", "--resume", "-o", str(run)], run),
+                          (["figures", str(results), "-o", str(tmp_path / "figs")], results)):
+        result = CliRunner().invoke(app, command)
+        _one_line_error(result, path, f"of format {RUN_FORMAT + 1}, newer than hopperhet")
+        assert "upgrade hopperhet" in result.output
+    assert run.read_bytes() == before and not (tmp_path / "out.h5").exists()

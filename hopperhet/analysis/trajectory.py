@@ -234,6 +234,7 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
     from those of the positions, times not increasing.
     """
     from hopperhet.io.h5md import FileError, open_hdf5
+    from hopperhet.io.runfile import check_run_format
 
     path = os.fspath(path)
     try:
@@ -246,6 +247,10 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
         version = f["h5md"].attrs.get("version")
         if version is not None and int(np.asarray(version).ravel()[0]) != 1:
             raise TrajectoryError(f"{path}: H5MD version {list(np.asarray(version))} is not 1.x")
+        try:
+            check_run_format(f)
+        except FileError as exc:
+            raise TrajectoryError(str(exc)) from None
         pg, gname = _pick_particles_group(f, group, path)
         where = f"/particles/{gname}"
         step, time, value = _time_element(pg, "position", where, path, required=True)

@@ -48,8 +48,8 @@ from h5py import h5s
 
 import hopperhet
 from hopperhet.io.hdf5 import FileError, open_hdf5  # noqa: F401  (also imported from here)
-from hopperhet.io.runfile import (CHECKPOINT, DISKS, N_FRAMES_ATTR, OBSERVABLES, PARAMETERS, SLOTS,  # noqa: F401
-                                  CheckpointError, RunFile, _current_slot)
+from hopperhet.io.runfile import (CHECKPOINT, DISKS, N_FRAMES_ATTR, OBSERVABLES, PARAMETERS, RUN_FORMAT, SLOTS,  # noqa: F401
+                                  CheckpointError, RunFile, _current_slot, check_run_format)
 
 H5MD_VERSION = (1, 1)
 #: Target size of one value chunk in bytes (the frame axis is chunked to reach it).
@@ -306,6 +306,7 @@ class TrajectoryFile(RunFile):
         except OSError as err:
             raise OSError(f"cannot open {path} for appending (is another run writing it?): {err}") from err
         try:
+            check_run_format(h5)
             run = cls(h5)
         except BaseException:
             h5.close()
@@ -594,6 +595,7 @@ class _Layout:
         for key, (dtype, shape) in self.scene.items():
             _Series.create(observables, key, dtype, shape, self.gzip, self.units.get(key), self.columns.get(key))
         parameters = h5.create_group(PARAMETERS)
+        parameters.attrs["format_version"] = np.int32(RUN_FORMAT)
         _write_config(parameters, self.config_toml)
         parameters.attrs["provenance_json"] = self.provenance_json
         units = parameters.create_group("units")

@@ -31,6 +31,9 @@ CHECKPOINT = "/checkpoint"
 SLOTS = ("a", "b")
 #: Slot attribute holding the number of frames written when the checkpoint was taken.
 N_FRAMES_ATTR = "n_frames"
+#: The layout version of the run files this hopperhet writes, and the newest it reads (the
+#: ``format_version`` attribute of /parameters; a file without one is format 1).
+RUN_FORMAT = 1
 #: The prefix of the run-history series in /parameters (``history_time``, ``history_exited``, ...).
 HISTORY_PREFIX = "history_"
 
@@ -55,9 +58,16 @@ class RunFile:
 
     @classmethod
     def open(cls, path, *, group: str | None = None) -> "RunFile":
-        """Open ``path`` for reading (:class:`FileError`, one line, when it cannot be opened).
-        ``group`` as for the constructor.  Always a plain reader, also called on a subclass."""
-        return RunFile(open_hdf5(path, what="a hopperhet run file"), group)
+        """Open ``path`` for reading (:class:`FileError`, one line, when it cannot be opened or
+        is a run file of a newer format).  ``group`` as for the constructor.  Always a plain
+        reader, also called on a subclass."""
+        h5 = open_hdf5(path, what="a hopperhet run file")
+        try:
+            check_run_format(h5)
+        except FileError:
+            h5.close()
+            raise
+        return RunFile(h5, group)
 
     @property
     def path(self) -> Path:
@@ -232,6 +242,18 @@ class RunFile:
     def _require_open(self) -> None:
         if not self._h5.id.valid:
             raise ValueError("the run file is closed")
+
+
+def check_run_format(h5: h5py.File) -> None:
+    """:class:`FileError` naming the file when its ``/parameters`` ``format_version`` is newer
+    than :data:`RUN_FORMAT` (a file of a later hopperhet, whose layout this one may misread)."""
+    parameters = h5.get(PARAMETERS)
+    found = None if parameters is None else parameters.attrs.get("format_version")
+    if found is not None and int(found) > RUN_FORMAT:
+        import hopperhet
+
+        raise FileError(f"{h5.filename}: a hopperhet run file of format {int(found)}, newer than hopperhet "
+                        f"{hopperhet.__version__} reads (formats up to {RUN_FORMAT}): upgrade hopperhet to read it")
 
 
 def _default_group(h5: h5py.File) -> str:
