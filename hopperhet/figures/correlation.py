@@ -164,6 +164,10 @@ def make_fig4(results: Sequence[AnalysisResult], outdir) -> list[Path]:
                      "can be read from it")
         inset.text(0.5, 0.12, "one $v_f$ only" if finite.sum() == 1 else "no valid $r_c$", transform=inset.transAxes,
                    ha="center", fontsize=7, color="0.3")
+        if not finite.any():  # empty axes would only show matplotlib's default limits
+            inset.set_xticks([])
+            inset.set_yticks([])
+            inset.text(0.5, 0.55, r"$r_c(v_f)$", transform=inset.transAxes, ha="center", fontsize=8, color="0.3")
     if len(groups) == 1 and groups[0].n_runs == 1:
         notes.append("a single run: the error bars are its block-jackknife errors")
 
