@@ -15,6 +15,8 @@ from typing import Optional
 
 import typer
 
+from hopperhet.cli import debug_enabled
+
 _OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region", "stride": "--stride",
                  "follow_region": "--follow-region", "origin_end_margin": "--origin-end-margin",
                  "region_source": "--region-source", "follow": "--follow", "follow_margin": "--follow-margin",
@@ -99,6 +101,8 @@ def analyze(
     try:
         traj = load_trajectory(run, group=group)
     except TrajectoryError as exc:
+        if debug_enabled():
+            raise
         err(f"Error: {exc}", err=True)
         raise typer.Exit(1) from None
     unfinished = _unfinished(run, traj)

@@ -44,6 +44,16 @@ def _register() -> None:
         app.command(name)(getattr(module, name))
 
 
+@app.callback()
+def _root(debug: bool = typer.Option(False, "--debug", help="Show the traceback of a file error instead of its "
+                                                            "one-line message (for bug reports).")) -> None:
+    """Event-driven simulation of dense granular hopper flow and its heterogeneous dynamics."""
+    from hopperhet.cli import DEBUG_ENV
+
+    if debug:
+        os.environ[DEBUG_ENV] = "1"
+
+
 _register()
 
 

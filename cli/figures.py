@@ -17,6 +17,8 @@ from typing import List, Optional
 
 import typer
 
+from hopperhet.cli import debug_enabled
+
 
 def figures(
     results: List[Path] = typer.Argument(..., metavar="RESULTS.h5...",
@@ -110,6 +112,8 @@ def _load(path: Path):
     try:
         return load_results(path)
     except FileError as exc:
+        if debug_enabled():
+            raise
         typer.echo(f"Error: {exc}", err=True)
     except (OSError, KeyError, ValueError) as exc:
         typer.echo(f"Error: {path} is not a hopperhet results file (made by `hopperhet analyze`): {exc}", err=True)

@@ -17,6 +17,8 @@ from typing import List, Optional
 
 import typer
 
+from hopperhet.cli import debug_enabled
+
 
 def simulate(
     output: Path = typer.Option(..., "-o", "--output", help="Run file to write (H5MD).", show_default=False),
@@ -68,6 +70,8 @@ def simulate(
         try:
             stored_state(output)
         except FileError as exc:
+            if debug_enabled():
+                raise
             err(f"Error: {exc}")
             raise typer.Exit(1) from None
 
@@ -89,6 +93,8 @@ def simulate(
             raise typer.Exit(2) from None
         except FileError as exc:
             bar.stop()
+            if debug_enabled():
+                raise
             err(f"Error: {exc}")
             raise typer.Exit(1) from None
         except EngineError as exc:

@@ -103,3 +103,18 @@ def test_a_file_of_a_newer_format_is_refused_in_one_line(files, tmp_path):
         _one_line_error(result, path, f"of format {RUN_FORMAT + 1}, newer than hopperhet")
         assert "upgrade hopperhet" in result.output
     assert run.read_bytes() == before and not (tmp_path / "out.h5").exists()
+
+
+def test_debug_lets_the_file_error_propagate(files, tmp_path, monkeypatch):
+    """hopperhet --debug COMMAND: the error that would be one line is raised with its traceback."""
+    from hopperhet.analysis.trajectory import TrajectoryError
+    from hopperhet.cli import DEBUG_ENV
+
+    monkeypatch.setenv(DEBUG_ENV, "0")  # restored after the test, whatever --debug sets
+    result = CliRunner().invoke(app, ["--debug", "analyze", str(files["truncated"]), "-o", str(tmp_path / "o.h5")])
+    assert isinstance(result.exception, TrajectoryError) and "truncated HDF5 file" in str(result.exception)
+    result = CliRunner().invoke(app, ["--debug", "figures", str(files["text"]), "-o", str(tmp_path / "figs")])
+    assert isinstance(result.exception, FileError) and "not an HDF5 file" in str(result.exception)
+    monkeypatch.setenv(DEBUG_ENV, "0")
+    plain = CliRunner().invoke(app, ["analyze", str(files["truncated"]), "-o", str(tmp_path / "o.h5")])
+    assert plain.exit_code == 1 and not isinstance(plain.exception, TrajectoryError)
