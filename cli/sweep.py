@@ -301,7 +301,7 @@ class _Display:
     def progress(self) -> tuple[float, list[str]]:
         """(share of the sweep's simulated time done, ``name t = T / TOTAL`` of each unfinished run
         that has started)."""
-        from hopperhet.io.h5md import peek_time
+        from hopperhet.io import peek_time
 
         done = total = 0.0
         running = []

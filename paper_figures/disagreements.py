@@ -46,32 +46,30 @@ import numpy as np
 from hopperhet.io.jsonable import to_jsonable
 
 
-def drift_variance(run_path: str, region) -> tuple[float, float]:
-    """(sample-weighted variance of the time-averaged velocity over the flow cells of
-    ``region``, the mean v_y there) from the run file's flow fields."""
+def read_run(run_path: str) -> tuple[dict, dict]:
+    """(the run's flow fields by name, its scene: N, channel width W, opening D)."""
     from hopperhet.io import RunFile
 
     with RunFile.open(run_path) as run:
-        vx, vy = run.parameter("flow_vx"), run.parameter("flow_vy")
-        xe, ye, n = run.parameter("flow_x_edges"), run.parameter("flow_y_edges"), run.parameter("flow_samples")
+        fields = {k: run.parameter(f"flow_{k}") for k in ("vx", "vy", "x_edges", "y_edges", "samples")}
+        config = run.config_dict
+    hopper = config.get("hopper", {})
+    return fields, {"n": config.get("particles", {}).get("n"), "width": hopper.get("width"),
+                    "opening": hopper.get("opening")}
+
+
+def drift_variance(fields: dict, region) -> tuple[float, float]:
+    """(sample-weighted variance of the time-averaged velocity over the flow cells of
+    ``region``, the mean v_y there) from the run file's flow fields (:func:`read_run`)."""
+    vx, vy, xe, ye, n = (fields[k] for k in ("vx", "vy", "x_edges", "y_edges", "samples"))
     x0, x1, y0, y1 = region
     xc, yc = 0.5 * (xe[1:] + xe[:-1]), 0.5 * (ye[1:] + ye[:-1])
     cells = (xc[None, :] >= x0) & (xc[None, :] <= x1) & (yc[:, None] >= y0) & (yc[:, None] <= y1) & (n > 0)
     if not cells.any():
-        raise ValueError(f"{run_path}: no flow cell centre inside region {tuple(region)}")
+        raise ValueError(f"no flow cell centre inside region {tuple(region)}")
     w = n[cells].astype(np.float64)
     var = sum(float(np.average((c - np.average(c, weights=w)) ** 2, weights=w)) for c in (vx[cells], vy[cells]))
     return var, float(np.average(vy[cells], weights=w))
-
-
-def scene(run_path: str) -> dict:
-    """N, the channel width W and the opening D of the run."""
-    from hopperhet.io import RunFile
-
-    with RunFile.open(run_path) as run:
-        config = run.config_dict
-    hopper = config.get("hopper", {})
-    return {"n": config.get("particles", {}).get("n"), "width": hopper.get("width"), "opening": hopper.get("opening")}
 
 
 def log_slope(t: np.ndarray, y: np.ndarray) -> float:
@@ -129,7 +127,8 @@ def measure(results_path: Path) -> dict:
     from hopperhet.analysis import load_results
 
     res = load_results(results_path)
-    var, vy = drift_variance(res.input_path, res.region)
+    fields, scene = read_run(res.input_path)
+    var, vy = drift_variance(fields, res.region)
     lag, msd = np.asarray(res.msd_lag_time), np.asarray(res.msd["all"])
     a, b = res.window_long
     window = (lag >= a) & (lag <= b)
@@ -137,7 +136,7 @@ def measure(results_path: Path) -> dict:
     drift = var * t ** 2
     return {"results": str(results_path), "run": res.input_path, "v_f": float(res.v_f_mean),
             "region": [float(x) for x in res.region], "region_width": float(res.region[1] - res.region[0]),
-            "region_height": float(res.region[3] - res.region[2]), **scene(res.input_path), **peak_facts(res),
+            "region_height": float(res.region[3] - res.region[2]), **scene, **peak_facts(res),
             **cage_facts(res),
             "window_long": [float(a), float(b)],
             "drift_rms": math.sqrt(var), "drift_rms_over_vf": math.sqrt(var) / abs(vy),

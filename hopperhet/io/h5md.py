@@ -49,7 +49,7 @@ from h5py import h5s
 import hopperhet
 from hopperhet.io.hdf5 import FileError, open_hdf5  # noqa: F401  (also imported from here)
 from hopperhet.io.runfile import (CHECKPOINT, DISKS, N_FRAMES_ATTR, OBSERVABLES, PARAMETERS, RUN_FORMAT, SLOTS,  # noqa: F401
-                                  CheckpointError, RunFile, _current_slot, check_run_format)
+                                  CheckpointError, RunFile, _current_slot, check_run_format, peek_time)
 
 H5MD_VERSION = (1, 1)
 #: Target size of one value chunk in bytes (the frame axis is chunked to reach it).
@@ -70,28 +70,6 @@ TIME_UNIT = "t_g"
 #: The ``absent`` attribute of /particles/disks: how a disk outside the hopper is stored.
 ABSENT_DISKS = ("NaN: a disk that is not in the hopper (waiting for re-insertion; /observables/disks/present = 0) "
                 "has NaN position and velocity in that frame")
-
-def peek_time(path) -> tuple[float, float] | None:
-    """(simulated time reached, total time) of a run file that another process may be writing
-    (``hopperhet sweep`` watching its runs), from the run history and the configuration; None
-    while the file is missing, has no history yet, or cannot be read at this moment.
-
-    Opens the file read-only without HDF5's file locking, so it never blocks or disturbs the
-    writer; a read that meets a frame being written fails and gives None (try again later).
-    """
-    import tomllib
-
-    try:
-        with h5py.File(path, "r", locking=False) as h5:
-            parameters = h5[PARAMETERS]
-            text = parameters.attrs["config_toml"]
-            total = float(tomllib.loads(text.decode() if isinstance(text, bytes) else text)["run"]["total_time"])
-            history = parameters.get("history_time")
-            n = 0 if history is None else history.shape[0]
-            return (float(history[n - 1]) if n else 0.0), total
-    except Exception:  # missing, being created, mid-write: no reading this time
-        return None
-
 
 def is_h5md(path) -> bool:
     """True if ``path`` is an HDF5 file with an ``/h5md`` group carrying a ``version`` attribute."""

@@ -244,6 +244,23 @@ class RunFile:
             raise ValueError("the run file is closed")
 
 
+def peek_time(path) -> tuple[float, float] | None:
+    """(simulated time reached, total time) of a run file that another process may be writing
+    (``hopperhet sweep`` watching its runs), from the run history and the configuration; None
+    while the file is missing, has no history yet, or cannot be read at this moment.
+
+    Opens the file read-only without HDF5's file locking, so it never blocks or disturbs the
+    writer; a read that meets a frame being written fails and gives None (try again later).
+    """
+    try:
+        with RunFile(h5py.File(path, "r", locking=False)) as run:
+            total = float(run.config_dict["run"]["total_time"])
+            times = run.history(["time"])["time"] if run.has_parameter(HISTORY_PREFIX + "time") else ()
+            return (float(times[-1]) if len(times) else 0.0), total
+    except Exception:  # missing, being created, mid-write: no reading this time
+        return None
+
+
 def check_run_format(h5: h5py.File) -> None:
     """:class:`FileError` naming the file when its ``/parameters`` ``format_version`` is newer
     than :data:`RUN_FORMAT` (a file of a later hopperhet, whose layout this one may misread)."""
