@@ -68,7 +68,7 @@ def calibrate(
         raise typer.Exit(2) from None
 
     from hopperhet.calibration import calibrate as run_calibration
-    from hopperhet.engine.engine import EngineError
+    from hopperhet.errors import SimulationError
 
     try:
         result = run_calibration(targets, starts, output, base=base, total_time=time, discard_time=discard_time,
@@ -78,9 +78,9 @@ def calibrate(
     except ConfigError as exc:
         err(f"Error: {exc}")
         raise typer.Exit(2) from None
-    except EngineError as exc:
-        err(f"Error: {exc}\nDisks involved: {exc.dump}")
-        raise typer.Exit(1) from None
+    except SimulationError as exc:
+        err(exc.report())
+        raise typer.Exit(exc.exit_code) from None
     import json
 
     table = json.loads(Path(result.table_path).read_text())

@@ -59,9 +59,9 @@ def simulate(
             err(f"Error: {output} already exists; pass --overwrite to replace it (nothing was written)")
             raise typer.Exit(2)
 
-    from hopperhet.engine.engine import EngineError
-    from hopperhet.io.h5md import FileError
-    from hopperhet.simulation import ClogError, resume_simulation, run_simulation, stored_state
+    from hopperhet.errors import SimulationError
+    from hopperhet.io import FileError
+    from hopperhet.simulation import resume_simulation, run_simulation, stored_state
 
     if cfg is None:  # a missing, unreadable or foreign file: one line, before the compile notice
         if not output.exists():
@@ -97,14 +97,12 @@ def simulate(
                 raise
             err(f"Error: {exc}")
             raise typer.Exit(1) from None
-        except EngineError as exc:
+        except SimulationError as exc:  # the engine's fault (1), a clogged hopper (3)
             bar.stop()
-            err(f"Error: {exc}\nDisks involved: {exc.dump}\nThe run file holds every snapshot before the fault.")
-            raise typer.Exit(1) from None
-        except ClogError as exc:
-            bar.stop()
-            err(f"Clogged: {exc}. The run file holds every snapshot up to the clog.")
-            raise typer.Exit(3) from None
+            if debug_enabled():
+                raise
+            err(exc.report())
+            raise typer.Exit(exc.exit_code) from None
     _print_summary(summary)
 
 

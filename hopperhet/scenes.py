@@ -107,7 +107,7 @@ def _hopper(config: SimulationConfig, diameter: np.ndarray):
         raise ConfigError("hopper.initial_packing", h.initial_packing, f"a packing the hopper can hold ({exc})") from None
     fill_top = float(np.max(pos[:, 1]))
     # grid top: room for the insertion line above the fill, rounded up to a multiple of 4 d_max so
-    # that nearby openings give the same grid (and reuse compiled kernels, simulation._engine_for);
+    # that nearby openings give the same grid (and reuse compiled kernels, hopperhet.engine.pool);
     # cells of the top row extend upward without bound, and the channel walls are whole lines
     step = 4.0 * d_max
     top = step * math.ceil((fill_top + h.insert_height + 4.0 * d_max) / step)

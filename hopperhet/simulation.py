@@ -25,6 +25,7 @@ from typing import Callable
 import numpy as np
 
 from hopperhet.config import ConfigError, SimulationConfig
+from hopperhet.errors import SimulationError
 from hopperhet.engine import events as ev
 from hopperhet.io.jsonable import to_jsonable
 
@@ -49,8 +50,15 @@ HISTORY = ("time", "exited", "reflected", "inserted", "queue", "kinetic", "poten
 STREAM_INSERT_LINE = 6
 
 
-class ClogError(RuntimeError):
+class ClogError(SimulationError):
     """The hopper stopped flowing: no disk left for ``hopper.clog_time``."""
+
+    headline = "Clogged"
+    exit_code = 3
+
+    @property
+    def details(self) -> str:
+        return ". The run file holds every snapshot up to the clog."
 
 
 @dataclass(frozen=True)
@@ -114,39 +122,52 @@ class Simulation:
     """One scene's engine plus the bookkeeping of the run protocol (no file I/O)."""
 
     def __init__(self, config: SimulationConfig, *, threads: int | None = None, general: bool = False):
+        from hopperhet.engine.pool import engine_for
         from hopperhet.runtime import ensure_taichi
         from hopperhet.scenes import build_scene
 
         self.config = config
         self.threads = ensure_taichi(threads)
         self.scene = build_scene(config, general=general)
-        self.engine = _engine_for(self, self.scene.spec)
+        self.engine = engine_for(self.scene.spec, self)
         self.k = 0
         self.deepest = -math.inf
-        self._surface_input = None  # (k, pos, present) of the last frame, read by insertion_surface
+        self._last_frame = None  # (k, pos, present) of the last frame: the surface at sync k reads it
 
     @property
     def n(self) -> int:
         return self.engine.n
 
     def start(self) -> None:
-        self._surface_input = None
-        self.engine.load(self.scene.pos, self.scene.vel, 0.0)
+        self._last_frame = None
+        pos = np.asarray(self.scene.pos, dtype=np.float64)
+        self.engine.load(pos, self.scene.vel, 0.0,
+                         surface=self.insertion_surface(0, pos, np.ones(len(pos), np.int32)))
         self.k = 0
 
     def restore(self, state: dict, k: int) -> None:
-        self._surface_input = None
-        self.engine.set_state(state)
+        self._last_frame = None
+        self.engine.set_state(state, surface=self.insertion_surface(int(k), state["pos"], state["present"]))
         self.k = int(k)
 
     def prepare(self, k: int) -> None:
-        """Rebuild the engine's cells, queue, predictions and calendar at synchronisation k."""
-        self.engine.prepare(self.config.run.sync_time(k))
+        """Rebuild the engine's cells, queue, predictions and calendar at synchronisation k,
+        with the re-insertion surface of :meth:`insertion_surface` computed from the state."""
+        held, self._last_frame = self._last_frame, None
+        surface = None
+        if self.config.scene == "hopper":  # only re-insertion reads the surface
+            if held is not None and held[0] == k:  # frame() read this synchronisation's state already
+                pos, present = held[1], held[2]
+            else:  # no frame at this synchronisation (before discard_time)
+                pos, present = self.engine.pos.to_numpy(), self.engine.present.to_numpy()
+            surface = self.insertion_surface(k, pos, present)
+        self.engine.prepare(self.config.run.sync_time(k), surface=surface)
 
-    def insertion_surface(self, t: float) -> float | None:
-        """The surface the engine re-inserts above (at + insert_height) from synchronisation
-        time t on; the engine's ``surface_source``, called by its ``prepare`` right before it
-        retries its queue.  It replaces the engine's own choice for two reasons:
+    def insertion_surface(self, k: int, pos: np.ndarray, present: np.ndarray) -> float | None:
+        """The surface the engine re-inserts above (at + insert_height) from synchronisation k
+        on, from the state there (``pos`` [N, 2], ``present`` [N]; absent disks are skipped);
+        the engine's ``prepare`` takes it as data.  It replaces the engine's own choice (the
+        highest present centre) for two reasons:
 
         * the engine takes the free surface to be the highest present centre, which includes
           disks re-inserted moments ago and still falling: the insertion line then climbed
@@ -168,15 +189,9 @@ class Simulation:
         from hopperhet import rng
         from hopperhet.flow import free_surface
 
-        e, g = self.engine, self.scene.geometry
-        k = int(round(t / self.config.run.dt_snap))
-        held = self._surface_input
-        if held is not None and held[0] == k:  # frame() read this synchronisation's state already
-            pos, present = held[1], held[2]
-        else:  # a restored or freshly loaded state
-            pos, present = e.pos.to_numpy(), e.present.to_numpy()
-        self._surface_input = None
-        y = free_surface(pos, present != 0, self.scene.diameter, g.lo[0], g.hi[0])
+        g = self.scene.geometry
+        y = free_surface(np.asarray(pos, dtype=np.float64), np.asarray(present) != 0, self.scene.diameter, g.lo[0],
+                         g.hi[0])
         if not math.isfinite(y):
             return None
         u = float(rng.uniform(self.config.run.seed, STREAM_INSERT_LINE, np.array([k]))[0])
@@ -210,69 +225,9 @@ class Simulation:
         gone = present == 0
         pos[gone] = np.nan
         vel[gone] = np.nan
-        self._surface_input = (self.k, pos, present)  # insertion_surface reads it at this sync (it skips absent disks)
+        self._last_frame = (self.k, pos, present)  # prepare(k) takes the surface from it
         fr.update(kinetic=kin, potential=pot, dissipated=float(e.dissipated[None]), queue=int(e.q_len[None]))
         return fr
-
-
-# --------------------------------------------------------------------------- compiled engines
-_ENGINE_POOL: dict = {}  # compile key -> (EventEngine, weakref to the Simulation that uses it)
-_POOL_RUNTIME: list = [None]
-
-
-def _compile_key(spec):
-    """The engine's compile key plus the Taichi thread count (None: not hashable, not pooled)."""
-    from hopperhet.engine.engine import EventEngine
-    from hopperhet.runtime import taichi_threads
-
-    key = (EventEngine.compile_key(spec), taichi_threads())
-    try:
-        hash(key)
-    except TypeError:
-        return None
-    return key
-
-
-def _engine_for(owner: "Simulation", spec):
-    """An engine for ``spec``: a compiled one whose previous Simulation is gone and whose
-    compile key matches, re-bound to ``spec`` (Taichi compiles an engine's kernels anew for
-    every instance, tens of seconds each), else a new one; its ``prepare`` asks ``owner``
-    for the insertion surface (``EventEngine.surface_source``).
-
-    Re-binding loads the spec's constants; the state comes from ``load``/``set_state`` as
-    for a new engine, so results are bitwise those of a fresh engine (tests/test_hopper.py
-    compares a rerun on a re-bound engine with the first run).  The pool is emptied when the
-    Taichi runtime changes (a new thread count resets it).
-    """
-    import weakref
-
-    import taichi as ti
-
-    from hopperhet.runtime import taichi_threads
-
-    runtime = (taichi_threads(), id(ti.lang.impl.get_runtime().prog))
-    if _POOL_RUNTIME[0] != runtime:
-        _ENGINE_POOL.clear()
-        _POOL_RUNTIME[0] = runtime
-    key = _compile_key(spec)
-    held = _ENGINE_POOL.get(key) if key is not None else None
-    if held is not None and held[1]() is None:
-        engine = held[0]
-        engine.rebind(spec)
-    else:
-        from hopperhet.engine.engine import EventEngine
-
-        engine = EventEngine(spec)
-    ref = weakref.WeakMethod(owner.insertion_surface)  # the pool must not keep its Simulation alive
-
-    def surface(t: float) -> float | None:
-        method = ref()
-        return None if method is None else method(t)
-
-    engine.surface_source = surface
-    if key is not None:
-        _ENGINE_POOL[key] = (engine, weakref.ref(owner))
-    return engine
 
 
 # --------------------------------------------------------------------------- run files

@@ -115,7 +115,7 @@ def test_rebind_takes_runtime_constants_and_refuses_other_kernels(taichi_runtime
     e = sim.engine
     spec = e.spec
     e.rebind(dataclasses.replace(spec, mu=0.5, seed=7))
-    assert e.par[e.MU] == 0.5 and e.seed[None] == 7
+    assert e.par.mu[None] == 0.5 and e.seed[None] == 7
     with pytest.raises(ValueError, match="RUNTIME_FIELDS"):
         e.rebind(dataclasses.replace(spec, cell_capacity=spec.cell_capacity + 1))
     with pytest.raises(ValueError, match="RUNTIME_FIELDS"):

@@ -3,7 +3,7 @@ clogging, the flow measurement stored in the run file, and configuration errors.
 
 One small hopper (300 disks, W = 15, D = 5) is run once per session and shared; the other
 runs use the same disk count and grid, so the engine's kernels compile once
-(``simulation._engine_for``).  Pure functions of ``hopperhet.flow`` are checked on
+(``hopperhet.engine.pool``).  Pure functions of ``hopperhet.flow`` are checked on
 synthetic arrays.
 """
 import json

@@ -235,3 +235,29 @@ def test_progress_is_plain_lines_off_a_terminal_and_nothing_when_quiet(tmp_path)
     quiet = simulate("-o", tmp_path / "quiet.h5", *BOX)  # BOX has --quiet
     assert quiet.exit_code == 0 and "compiling the kernels" not in quiet.output
     assert not re.search(r"^t = ", quiet.output, re.M)
+
+
+@pytest.mark.parametrize("kind, code, headline, tail", [
+    ("engine", 1, "Error: ", "The run file holds every snapshot before the fault."),
+    ("clog", 3, "Clogged: ", "The run file holds every snapshot up to the clog."),
+])
+def test_a_stopped_run_is_one_error_family_with_its_exit_code(tmp_path, monkeypatch, kind, code, headline, tail):
+    """The engine's fault and a clogged hopper are both SimulationError: the CLI prints the
+    error's report and exits with its code, whichever layer raised it."""
+    import hopperhet.simulation as simulation
+    from hopperhet.engine.engine import EngineError
+    from hopperhet.errors import SimulationError
+
+    def stop(*args, **kwargs):
+        if kind == "engine":
+            raise EngineError(7, "engine stopped at t = 0.5: planted", {3: {"pos": [0.0, 0.0]}})
+        raise simulation.ClogError("the hopper clogged: planted")
+
+    monkeypatch.setattr(simulation, "run_simulation", stop)
+    result = simulate("-o", tmp_path / "stop.h5", *BOX)
+    assert result.exit_code == code, (result.exit_code, _error(result))
+    text = _error(result)
+    assert headline + ("engine stopped" if kind == "engine" else "the hopper clogged") in text and tail in text
+    if kind == "engine":
+        assert "Disks involved: {3:" in text
+    assert issubclass(EngineError, SimulationError) and issubclass(simulation.ClogError, SimulationError)

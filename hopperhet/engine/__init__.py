@@ -6,4 +6,8 @@
 - :mod:`.collision`  what each collision does to velocities (pure ``ti.func``)
 - :mod:`.engine`     the state (fields) and the kernels: the serialized event loop,
                      synchronisation and prediction of every disk
+- :mod:`.pool`       compiled engines reused within a process (re-bound to a new spec)
+
+The engine reads scene data only through its spec and its method arguments (the re-insertion
+surface comes with each ``prepare``); it never calls back into the simulation layer.
 """

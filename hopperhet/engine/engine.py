@@ -24,12 +24,13 @@ inelastic branch when every restitution is 1, no corner or outlet code where the
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 import taichi as ti
 
 from hopperhet import rng
+from hopperhet.errors import SimulationError
 from hopperhet.engine import events as ev
 from hopperhet.engine.collision import pair_velocities, wall_velocity
 from hopperhet.engine.prediction import (cell_exit_time, corner_contact_time, line_crossing_time,
@@ -39,13 +40,38 @@ from hopperhet.geometry import SceneGeometry
 
 vec2 = ti.types.vector(2, ti.f64)
 
+#: The engine's runtime parameters, members of the struct field ``EventEngine.par`` (kernels
+#: read ``par.mu[None]``); set from the spec by ``_load_constants``, so a re-bound engine runs
+#: new values without recompiling (``surface`` is also set at every ``prepare``).
+RUNTIME_PARAMETERS = (
+    "gravity",           # the gravity's magnitude along -y
+    "mu",                # disk-disk friction coefficient
+    "mu_wall",           # disk-wall friction coefficient
+    "wall_restitution",  # normal restitution at walls and corners
+    "v_cut",             # normal speed below which a contact is elastic
+    "p_reflect",         # chance that a disk reaching the outlet line is reflected
+    "insert_height",     # re-insertion height above the surface (d_s)
+    "lo_x", "lo_y",      # lower-left corner of the cell grid
+    "cell_w", "cell_h",  # cell size
+    "surface",           # the re-insertion surface (the scene's, at each prepare)
+    "half_opening",      # half the outlet's width
+    "outlet_y",          # height of the outlet line
+    "horizon",           # how far ahead a corner contact is searched (time units)
+    "v_min_wall",        # a disk leaves a wall at least this fast (resting-contact guard)
+    "v_min_pair",        # a colliding pair separates at least this fast (sub-ulp contact guard)
+)
 
-class EngineError(RuntimeError):
+
+class EngineError(SimulationError):
     """The event loop stopped on a fault; ``code`` is an events.ERR_* and ``dump`` the disks."""
 
     def __init__(self, code: int, message: str, dump: dict):
         self.code, self.dump = code, dump
         super().__init__(message)
+
+    @property
+    def details(self) -> str:
+        return f"\nDisks involved: {self.dump}\nThe run file holds every snapshot before the fault."
 
 
 @dataclass(frozen=True)
@@ -139,13 +165,6 @@ def _next_pow2(n: int) -> int:
 class EventEngine:
     """Owns the Taichi state of one scene and its compiled kernels (see module docstring)."""
 
-    #: Scene hook for the re-insertion surface: None (the highest present centre, from the
-    #: synchronisation scan), or a callable t -> float | None called by :meth:`prepare` at
-    #: every synchronisation (also from ``load`` and ``set_state``) right before the queue is
-    #: retried; None from it keeps the scan's value.  It must be a pure function of the
-    #: synchronised state and t, so that resumed runs stay bitwise.
-    surface_source: Optional[Callable[[float], Optional[float]]] = None
-
     #: EngineSpec fields that are only loaded into fields (:meth:`_load_constants`); every other
     #: field, the features, the disk count, the largest radius, the box extent and the
     #: synchronisation loop mode are baked into the compiled kernels (:meth:`compile_key`).
@@ -226,7 +245,7 @@ class EventEngine:
         self.wall_b = ti.field(i32, nw)
         self.corner_p = ti.Vector.field(2, f64, nc)
         # runtime scalars (kernel-visible numbers are fields, never frozen Python values)
-        self.par = ti.field(f64, 17)
+        self.par = ti.Struct.field({name: f64 for name in RUNTIME_PARAMETERS}, shape=())
         self.seed = ti.field(ti.u64, ())
         self.clock = ti.field(f64, ())
         self.status = ti.field(i32, 4)  # code, disk i, partner, kind
@@ -240,29 +259,16 @@ class EventEngine:
         self.q_head = ti.field(i64, ())
         self.q_len = ti.field(i32, ())
 
-    # indices into self.par
-    G, MU, MU_WALL, E_WALL, V_CUT, P_REFLECT, INSERT_H, LO_X, LO_Y, CELL_W, CELL_H, SURFACE, HALF_OPEN, OUT_Y, HORIZON, V_MIN, V_MIN_PAIR = range(17)
-
     def _load_constants(self):
         s, g = self.spec, self.spec.geometry
-        par = np.zeros(17)
-        par[self.G] = s.gravity
-        par[self.MU] = s.mu
-        par[self.MU_WALL] = s.mu_wall
-        par[self.E_WALL] = s.wall_normal_restitution
-        par[self.V_CUT] = s.v_cut
-        par[self.P_REFLECT] = s.p_reflect
-        par[self.INSERT_H] = s.insert_height
-        par[self.LO_X], par[self.LO_Y] = g.lo
-        par[self.CELL_W], par[self.CELL_H] = self.cell_w, self.cell_h
-        par[self.SURFACE] = g.hi[1]
+        values = dict(gravity=s.gravity, mu=s.mu, mu_wall=s.mu_wall, wall_restitution=s.wall_normal_restitution,
+                      v_cut=s.v_cut, p_reflect=s.p_reflect, insert_height=s.insert_height, lo_x=g.lo[0],
+                      lo_y=g.lo[1], cell_w=self.cell_w, cell_h=self.cell_h, surface=g.hi[1], half_opening=0.0,
+                      outlet_y=0.0, horizon=1e3, v_min_wall=s.v_min_wall, v_min_pair=s.v_min_pair)
         if g.outlet is not None:
-            par[self.HALF_OPEN] = 0.5 * (g.outlet.x1 - g.outlet.x0)
-            par[self.OUT_Y] = g.outlet.y
-        par[self.HORIZON] = 1e3
-        par[self.V_MIN] = s.v_min_wall
-        par[self.V_MIN_PAIR] = s.v_min_pair
-        self.par.from_numpy(par)
+            values.update(half_opening=0.5 * (g.outlet.x1 - g.outlet.x0), outlet_y=g.outlet.y)
+        for name in RUNTIME_PARAMETERS:
+            getattr(self.par, name)[None] = float(values[name])
         self.seed[None] = int(s.seed)
         self.radius.from_numpy(np.asarray(s.radius, dtype=np.float64))
         self.mass.from_numpy(np.asarray(s.mass, dtype=np.float64))
@@ -297,16 +303,12 @@ class EventEngine:
         par, seed, clock, status, zero_run = self.par, self.seed, self.clock, self.status, self.zero_run
         counts, dissipated, max_overlap, scan, rng_counter = self.counts, self.dissipated, self.max_overlap, self.scan, self.rng_counter
         queue, q_head, q_len = self.queue, self.q_head, self.q_len
-        iG, iMU, iMUW, iEW, iVC, iP, iIH = self.G, self.MU, self.MU_WALL, self.E_WALL, self.V_CUT, self.P_REFLECT, self.INSERT_H
-        iVMINP = self.V_MIN_PAIR
-        iLX, iLY, iCW, iCH, iSURF, iHO, iOY, iHOR, iVMIN = (self.LO_X, self.LO_Y, self.CELL_W, self.CELL_H, self.SURFACE,
-                                                           self.HALF_OPEN, self.OUT_Y, self.HORIZON, self.V_MIN)
 
         @ti.func
         def grav():
             G = 0.0
             if ti.static(GRAV):
-                G = par[iG]
+                G = par.gravity[None]
             return G
 
         @ti.func
@@ -314,14 +316,14 @@ class EventEngine:
             dt = t - t_loc[i]
             p = pos[i] + vel[i] * dt
             if ti.static(GRAV):
-                p[1] -= 0.5 * par[iG] * dt * dt
+                p[1] -= 0.5 * par.gravity[None] * dt * dt
             return p
 
         @ti.func
         def velocity_at(i, t):
             v = vel[i]
             if ti.static(GRAV):
-                v[1] -= par[iG] * (t - t_loc[i])
+                v[1] -= par.gravity[None] * (t - t_loc[i])
             return v
 
         @ti.func
@@ -338,8 +340,8 @@ class EventEngine:
 
         @ti.func
         def cell_of(p):
-            cx = ti.cast(ti.floor((p[0] - par[iLX]) / par[iCW]), ti.i32)
-            cy = ti.cast(ti.floor((p[1] - par[iLY]) / par[iCH]), ti.i32)
+            cx = ti.cast(ti.floor((p[0] - par.lo_x[None]) / par.cell_w[None]), ti.i32)
+            cy = ti.cast(ti.floor((p[1] - par.lo_y[None]) / par.cell_h[None]), ti.i32)
             cx = ti.min(ti.max(cx, 0), NCX - 1)
             cy = ti.min(ti.max(cy, 0), NCY - 1)
             return cy * NCX + cx
@@ -428,13 +430,13 @@ class EventEngine:
                 lo = vec2(-INF, -INF)
                 hi = vec2(INF, INF)
                 if cx > 0:
-                    lo[0] = par[iLX] + cx * par[iCW]
+                    lo[0] = par.lo_x[None] + cx * par.cell_w[None]
                 if cx < NCX - 1:
-                    hi[0] = par[iLX] + (cx + 1) * par[iCW]
+                    hi[0] = par.lo_x[None] + (cx + 1) * par.cell_w[None]
                 if cy > 0:
-                    lo[1] = par[iLY] + cy * par[iCH]
+                    lo[1] = par.lo_y[None] + cy * par.cell_h[None]
                 if cy < NCY - 1:
-                    hi[1] = par[iLY] + (cy + 1) * par[iCH]
+                    hi[1] = par.lo_y[None] + (cy + 1) * par.cell_h[None]
                 ce = cell_exit_time(r, v, lo, hi, G)
                 if ce[0] < best:
                     best = ce[0]
@@ -458,15 +460,15 @@ class EventEngine:
                 for k in ti.static(range(NC)):
                     d0 = r - corner_p[k]
                     if d0.dot(d0) <= reach_m * reach_m:
-                        tmax = ti.min(best, par[iHOR])
+                        tmax = ti.min(best, par.horizon[None])
                         tc = corner_contact_time(r, v, R, corner_p[k], G, tmax)
                         if tc < best:
                             best = tc
                             kind = ev.CORNER
                             partner = k
                 if ti.static(OUTLET):
-                    if r[1] - par[iOY] <= reach_m:
-                        to = line_crossing_time(r[1], v[1], par[iOY], G)
+                    if r[1] - par.outlet_y[None] <= reach_m:
+                        to = line_crossing_time(r[1], v[1], par.outlet_y[None], G)
                         if to < best:
                             best = to
                             kind = ev.OUTLET
@@ -506,9 +508,9 @@ class EventEngine:
             """Place absent disk i at a random free spot above the surface (True on success)."""
             ok = 0
             R = radius[i]
-            x_lo = par[iLX] + R
-            x_span = NCX * par[iCW] - 2.0 * R
-            y = par[iSURF] + par[iIH]
+            x_lo = par.lo_x[None] + R
+            x_span = NCX * par.cell_w[None] - 2.0 * R
+            y = par.surface[None] + par.insert_height[None]
             for _ in range(TRIES):
                 if ok == 0:
                     u = rng.ti_uniform(seed[None], ti.u64(rng.STREAM_INSERT), ti.cast(rng_counter[rng.STREAM_INSERT], ti.u64))
@@ -577,7 +579,7 @@ class EventEngine:
                             e0 = 0.0
                             if ti.static(INEL):
                                 e0 = kinetic(i) + kinetic(p)
-                            vv = pair_velocities(vel[i], vel[p], mass[i], mass[p], nrm, par[iMU], par[iVC], par[iVMINP], INEL)
+                            vv = pair_velocities(vel[i], vel[p], mass[i], mass[p], nrm, par.mu[None], par.v_cut[None], par.v_min_pair[None], INEL)
                             vel[i] = vec2(vv[0], vv[1])
                             vel[p] = vec2(vv[2], vv[3])
                             if ti.static(INEL):
@@ -596,7 +598,7 @@ class EventEngine:
                                 nrm = wall_n[w]
                                 max_overlap[None] = ti.max(max_overlap[None], radius[i] - nrm.dot(pos[i] - wall_p[w]))
                         e0 = kinetic(i)
-                        vel[i] = wall_velocity(vel[i], nrm, par[iMUW], par[iEW], par[iVC], par[iVMIN], INEL)
+                        vel[i] = wall_velocity(vel[i], nrm, par.mu_wall[None], par.wall_restitution[None], par.v_cut[None], par.v_min_wall[None], INEL)
                         if ti.static(INEL):
                             dissipated[None] += e0 - kinetic(i)
                         ncoll[i] += 1
@@ -628,7 +630,7 @@ class EventEngine:
                                 dist = d.norm()
                                 max_overlap[None] = ti.max(max_overlap[None], radius[i] - dist)
                                 e0 = kinetic(i)
-                                vel[i] = wall_velocity(vel[i], d / dist, par[iMUW], par[iEW], par[iVC], par[iVMIN], INEL)
+                                vel[i] = wall_velocity(vel[i], d / dist, par.mu_wall[None], par.wall_restitution[None], par.v_cut[None], par.v_min_wall[None], INEL)
                                 if ti.static(INEL):
                                     dissipated[None] += e0 - kinetic(i)
                                 ncoll[i] += 1
@@ -639,12 +641,12 @@ class EventEngine:
                                 advance(i, t)
                                 counts[ev.OUTLET] += 1
                                 ncoll[i] += 1
-                                if ti.abs(pos[i][0]) > par[iHO] + 1e-9:
+                                if ti.abs(pos[i][0]) > par.half_opening[None] + 1e-9:
                                     fail(ev.ERR_ESCAPED, i, -1, kind)
                                 u = rng.ti_uniform(seed[None], ti.u64(rng.STREAM_REFLECT),
                                                    ti.cast(rng_counter[rng.STREAM_REFLECT], ti.u64))
                                 rng_counter[rng.STREAM_REFLECT] += 1
-                                if u < par[iP]:
+                                if u < par.p_reflect[None]:
                                     vel[i][1] = ti.abs(vel[i][1])
                                     counts[ev.REFLECT] += 1
                                 else:
@@ -778,8 +780,10 @@ class EventEngine:
         self._scan_state = scan_state
 
     # ------------------------------------------------------------------ driving
-    def load(self, pos: np.ndarray, vel: np.ndarray, t: float, present: Optional[np.ndarray] = None) -> None:
-        """Set a fresh state at time t (all counters zero) and prepare it."""
+    def load(self, pos: np.ndarray, vel: np.ndarray, t: float, present: Optional[np.ndarray] = None, *,
+             surface: Optional[float] = None) -> None:
+        """Set a fresh state at time t (all counters zero) and prepare it (``surface``: as for
+        :meth:`prepare`)."""
         n = self.n
         self.set_state({
             "pos": pos, "vel": vel, "t": t,
@@ -788,10 +792,11 @@ class EventEngine:
             "queue": np.zeros(n, np.int32), "q_head": 0, "q_len": 0,
             "rng_counter": np.zeros(rng.N_STREAMS, np.int64), "counts": np.zeros(ev.N_COUNTS, np.int64),
             "dissipated": 0.0, "max_overlap": -np.inf, "zero_run": 0,
-        })
+        }, surface=surface)
 
-    def set_state(self, s: dict) -> None:
-        """Restore a state from :meth:`get_state` (or :meth:`load`) and prepare it."""
+    def set_state(self, s: dict, *, surface: Optional[float] = None) -> None:
+        """Restore a state from :meth:`get_state` (or :meth:`load`) and prepare it (``surface``:
+        as for :meth:`prepare`)."""
         n = self.n
         self.pos.from_numpy(np.ascontiguousarray(s["pos"], dtype=np.float64).reshape(n, 2))
         self.vel.from_numpy(np.ascontiguousarray(s["vel"], dtype=np.float64).reshape(n, 2))
@@ -811,7 +816,7 @@ class EventEngine:
         self.coll_since.fill(0)
         self.reins_since.fill(0)
         self.status.fill(0)
-        self.prepare(float(s["t"]))
+        self.prepare(float(s["t"]), surface=surface)
 
     def get_state(self) -> dict:
         """The exact restart state at a synchronisation (call after :meth:`synchronise`)."""
@@ -825,15 +830,20 @@ class EventEngine:
             "zero_run": int(self.zero_run[None]),
         }
 
-    def prepare(self, t: float) -> None:
-        """Rebuild cells (and retry the queue), predict every disk, rebuild the calendar."""
+    def prepare(self, t: float, *, surface: Optional[float] = None) -> None:
+        """Rebuild cells (and retry the queue), predict every disk, rebuild the calendar.
+
+        ``surface``: the height the queue is re-inserted above (at + insert_height) from t on,
+        which the scene computes from the synchronised state; None: the highest present centre
+        (a scan of the state).  Only a scene with an outlet reads it.
+        """
         if self.features.outlet:  # only re-insertion reads the surface
-            y = self.surface_source(t) if self.surface_source is not None else None
+            y = surface
             if y is None:  # the highest present centre, from a scan of the state
                 self._scan_state(0.0, False)
                 y = float(self.scan[2])
             if math.isfinite(y):
-                self.par[self.SURFACE] = y
+                self.par.surface[None] = y
         self._prepare_all(t)
         self._check_status()
 
