@@ -131,3 +131,30 @@ def test_analysis_is_redone_when_its_run_is_newer(tmp_path):
     assert not step.up_to_date()
     # the sweep step is never skipped: it skips finished runs itself
     assert not chain.plan("short", tmp_path, hopperhet=["hh"])[0].up_to_date()
+
+
+def test_size_scan_record_and_figure_from_the_chains_results(short_chain, tmp_path):
+    """paper_figures/size_scan.py on the short chain's results: one row per run with its scene,
+    region and the estimator's bounds, and the figure's four files."""
+    import json
+
+    work, done = short_chain
+    assert done.returncode == 0
+    results = sorted(str(p) for p in (work / "results").glob("*.h5"))
+    out = tmp_path / "size.json"
+    run = subprocess.run([sys.executable, str(REPO / "paper_figures" / "size_scan.py"), *results, "-o", str(out),
+                          "--figure", str(tmp_path / "fig" / "size_scan")], env=ENV, cwd=tempfile.gettempdir(),
+                         capture_output=True, text=True, timeout=CHAIN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr[-3000:]
+    rows = json.loads(out.read_text())["runs"]
+    assert sorted(round(r["opening"]) for r in rows) == [6, 6, 12, 12] and {r["n"] for r in rows} == {200}
+    for r in rows:
+        x0, x1, y0, y1 = r["region"]
+        assert r["region_width"] == x1 - x0 > 0 and r["region_height"] == y1 - y0 > 0
+        assert r["r_c_valid"] in (True, False) and set(r["at_r"]) == {"0.45", "1"}
+        if not r["r_c_valid"]:
+            assert r["r_c_bound"] in ("lower", "upper", "none")
+        if r["r_c_bound"] == "lower":  # the bound sits at the last valid r
+            assert abs(r["r_c"] - r["r_valid_max"]) < 1e-9
+    for suffix in (".png", ".pdf", ".data.npz", ".caption.txt"):
+        assert (tmp_path / "fig" / f"size_scan{suffix}").is_file()
