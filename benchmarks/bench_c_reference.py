@@ -8,7 +8,7 @@
              default: the installed, editable one)  --hopperhet-src DIR (they import DIR/hopperhet)
 
 What is compared.  ``benchmarks/c_reference/edmd_box.c`` is a single-file C99 program that runs
-exactly the algorithm of ``hopperhet/engine/engine.py`` for the box scene: the same struct-of-arrays
+exactly the algorithm of ``hopperhet/engine/`` (``kernels.py`` and the event families) for the box scene: the same struct-of-arrays
 state as the Taichi fields, the same cell list (``cell_of``, ``cell_insert``, ``cell_remove``), the same
 ``predict`` (cell exit, walls pruned by reach, the 3 x 3 pair scan with the receding and C / (-2b)
 pruning tests, in the same loop order), the same roots and collision rules, the same tournament tree
@@ -102,8 +102,9 @@ def engine_source() -> dict:
 
     d = Path(eng.__file__).parent
     h = hashlib.sha256()
-    for name in ("engine.py", "prediction.py", "roots.py", "collision.py", "events.py"):
-        h.update((d / name).read_bytes())
+    for path in sorted(d.rglob("*.py")):  # every engine source, the event families included
+        h.update(str(path.relative_to(d)).encode())
+        h.update(path.read_bytes())
     return {"engine_dir": str(d), "kernel_sources_sha256": h.hexdigest()[:16]}
 
 

@@ -1,8 +1,9 @@
 /* edmd_box.c -- plain-C reference of hopperhet's event-driven engine, box scene only.
  *
  * A benchmark reference, not part of hopperhet: it runs EXACTLY the algorithm of
- * hopperhet/engine/engine.py (``run_events``, ``predict``, ``prepare_all``; as of commit cbb5e0c,
- * or dd79a96 with SELECTS=0, below) on the same data
+ * hopperhet/engine/ (``run_events``, ``predict``, ``prepare_all`` of kernels.py, assembled from
+ * events/pair.py, wall.py and cell.py since the split into event families, which changed no
+ * operation; as of commit cbb5e0c, or dd79a96 with SELECTS=0, below) on the same data
  * layout as the Taichi fields, in the same floating-point operation order, so that its
  * event rate says what the algorithm itself costs on this machine without Taichi.
  * benchmarks/bench_c_reference.py builds it and writes its input from hopperhet.
@@ -14,7 +15,7 @@
  * GRAVITY / INELASTIC are the compile-time features of engine.py's ``Features`` (no gravity
  * arithmetic without gravity, no inelastic branch when every restitution is 1).  The K_*
  * macros bake the sizes in as Taichi does (N, P, NCX, NCY, CAP are Python constants in
- * ``_build_kernels``); without them they are read from the file.  VALIDATE=1 adds a
+ * ``kernels.build``); without them they are read from the file.  VALIDATE=1 adds a
  * momentum check to every pair collision (slower; never used for timing).
  *
  * Taichi's ``and`` / ``or`` do not short-circuit (ti.init's short_circuit_operators is False by
@@ -98,7 +99,7 @@ FIELD(int32_t, cell_count, NCX * NCY); FIELD(int32_t, cell_list, NCX * NCY * CAP
 FIELD(int32_t, disk_cell, NN); FIELD(int32_t, disk_slot, NN);
 static double wall_p[NW][2], wall_n[NW][2], wall_u[NW][2];
 static int32_t wall_b[NW];
-/* par[] of engine.py */
+/* the runtime parameters of engine.py (engine.RUNTIME_PARAMETERS) */
 static double LOX, LOY, HIX, HIY, CW, CH, MU, MUW, EW, VC, VMIN, VMINP;
 #if GRAVITY
 static double G;

@@ -1,0 +1,64 @@
+"""Cell crossings: a disk's centre leaving its cell (not a collision: no velocity changes).
+
+predict: the first time the centre reaches an edge of its cell that has a neighbour
+(:func:`~hopperhet.engine.prediction.cell_exit_time`; partner = the direction, 0 -x, 1 +x,
+2 -y, 3 +y).  It is predicted first: its time bounds how far the disk can travel, which
+prunes the walls, corners and the outlet.
+apply: the disk moved to the neighbouring cell's list (no advance: its parabola is unchanged).
+
+Invariant: every present disk is listed in the cell that holds its centre (:mod:`..cells`).
+"""
+from types import SimpleNamespace
+
+import taichi as ti
+
+from hopperhet.engine import events as ev
+from hopperhet.engine.prediction import cell_exit_time
+from hopperhet.engine.roots import INF
+
+
+def build(e, core) -> SimpleNamespace:
+    NCX, NCY = e.ncx, e.ncy
+    par, disk_cell, counts = e.par, e.disk_cell, e.counts
+    cell_insert, cell_remove = core.cell_insert, core.cell_remove
+    vec2 = ti.types.vector(2, ti.f64)
+
+    @ti.func
+    def predict(r, v, G, cx, cy, cand):
+        """``cand`` improved by the exit from cell (cx, cy) through an edge with a neighbour."""
+        lo = vec2(-INF, -INF)
+        hi = vec2(INF, INF)
+        if cx > 0:
+            lo[0] = par.lo_x[None] + cx * par.cell_w[None]
+        if cx < NCX - 1:
+            hi[0] = par.lo_x[None] + (cx + 1) * par.cell_w[None]
+        if cy > 0:
+            lo[1] = par.lo_y[None] + cy * par.cell_h[None]
+        if cy < NCY - 1:
+            hi[1] = par.lo_y[None] + (cy + 1) * par.cell_h[None]
+        ce = cell_exit_time(r, v, lo, hi, G)
+        if ce[0] < cand.time:
+            cand.time = ce[0]
+            cand.kind = ev.CELL
+            cand.partner = ti.cast(ce[1], ti.i32)
+        return cand
+
+    @ti.func
+    def apply(i, p):
+        """Disk i crosses into the neighbouring cell in direction p."""
+        c = disk_cell[i]
+        cx = c % NCX
+        cy = c // NCX
+        if p == 0:
+            cx -= 1
+        elif p == 1:
+            cx += 1
+        elif p == 2:
+            cy -= 1
+        else:
+            cy += 1
+        cell_remove(i)
+        cell_insert(i, cy * NCX + cx)
+        counts[ev.CELL] += 1
+
+    return SimpleNamespace(predict=predict, apply=apply)

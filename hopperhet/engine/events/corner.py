@@ -1,0 +1,58 @@
+"""Corner collisions: a disk touching a wall's end point (the hopper's opening edges).
+
+predict: for each corner within reach (squared, with a margin), the first time the disk's edge
+reaches the point (:func:`~hopperhet.engine.prediction.corner_contact_time`, searched up to
+the earlier of the best time so far and the ``horizon`` parameter).
+apply: the disk advanced to the contact and reflected off the point as off a wall whose normal
+is the line from the corner to its centre.
+"""
+from types import SimpleNamespace
+
+import taichi as ti
+
+from hopperhet.engine import events as ev
+from hopperhet.engine.collision import wall_velocity
+from hopperhet.engine.prediction import corner_contact_time
+
+
+def build(e, core) -> SimpleNamespace:
+    INEL, NC = e.features.inelastic, e.features.n_corners
+    pos, vel, radius, par, corner_p = e.pos, e.vel, e.radius, e.par, e.corner_p
+    ncoll, coll_since, counts, dissipated, max_overlap = e.ncoll, e.coll_since, e.counts, e.dissipated, e.max_overlap
+    advance, kinetic = core.advance, core.kinetic
+    vec2 = ti.types.vector(2, ti.f64)
+
+    @ti.func
+    def predict(r, v, R, G, reach_m, cand):
+        """``cand`` improved by the first contact with a corner within ``reach_m`` of the centre."""
+        for k in ti.static(range(NC)):
+            d0 = r - corner_p[k]
+            if d0.dot(d0) <= reach_m * reach_m:
+                tmax = ti.min(cand.time, par.horizon[None])
+                tc = corner_contact_time(r, v, R, corner_p[k], G, tmax)
+                if tc < cand.time:
+                    cand.time = tc
+                    cand.kind = ev.CORNER
+                    cand.partner = k
+        return cand
+
+    @ti.func
+    def apply(i, p, t):
+        """Disk i hits corner p at t."""
+        advance(i, t)
+        d = vec2(0.0, 0.0)
+        for k in ti.static(range(NC)):
+            if p == k:
+                d = pos[i] - corner_p[k]
+        dist = d.norm()
+        max_overlap[None] = ti.max(max_overlap[None], radius[i] - dist)
+        e0 = kinetic(i)
+        vel[i] = wall_velocity(vel[i], d / dist, par.mu_wall[None], par.wall_restitution[None], par.v_cut[None],
+                               par.v_min_wall[None], INEL)
+        if ti.static(INEL):
+            dissipated[None] += e0 - kinetic(i)
+        ncoll[i] += 1
+        coll_since[i] += 1
+        counts[ev.CORNER] += 1
+
+    return SimpleNamespace(predict=predict, apply=apply)

@@ -1,0 +1,93 @@
+"""Pair collisions: two disks in contact, approaching.
+
+predict: the earliest contact with any disk of the 3 x 3 cell block (gravity cancels in the
+relative motion, so the contact is the smaller root of |dr + dv t|^2 = (R_i + R_j)^2:
+:func:`~hopperhet.engine.prediction.pair_contact_time`), pruned by the best time so far.
+apply: both disks advanced to the contact, their velocities from
+:func:`~hopperhet.engine.collision.pair_velocities` (normal restitution, Coulomb friction).
+
+Invariant (lazy invalidation): each disk's collision counter ``ncoll`` moves on at every
+velocity change, and a pair event remembers its partner's counter; a popped event whose
+partner has changed since is stale, counted and not executed.
+"""
+from types import SimpleNamespace
+
+import taichi as ti
+
+from hopperhet.engine import events as ev
+from hopperhet.engine.collision import pair_velocities
+from hopperhet.engine.prediction import pair_contact_time
+
+
+def build(e, core) -> SimpleNamespace:
+    INEL = e.features.inelastic
+    NCX, NCY = e.ncx, e.ncy
+    pos, vel, radius, mass, par = e.pos, e.vel, e.radius, e.mass, e.par
+    ncoll, coll_since, ev_pcount = e.ncoll, e.coll_since, e.ev_pcount
+    cell_count, cell_list = e.cell_count, e.cell_list
+    counts, dissipated, max_overlap = e.counts, e.dissipated, e.max_overlap
+    position_at, velocity_at, advance, kinetic = core.position_at, core.velocity_at, core.advance, core.kinetic
+    vec2 = ti.types.vector(2, ti.f64)
+
+    @ti.func
+    def predict(i, t, r, v, R, cx, cy, cand):
+        """``cand`` improved by disk i's earliest contact with a disk of the block around (cx, cy)."""
+        for dy in ti.static(range(-1, 2)):
+            ny = cy + dy
+            if 0 <= ny < NCY:
+                for dx in ti.static(range(-1, 2)):
+                    nx = cx + dx
+                    if 0 <= nx < NCX:
+                        cc = ny * NCX + nx
+                        for s in range(cell_count[cc]):
+                            j = cell_list[cc, s]
+                            dr = r - position_at(j, t)
+                            dv = v - velocity_at(j, t)
+                            b = dr.dot(dv)
+                            sigma = R + radius[j]
+                            # an approaching pair (b < 0) collides no sooner than C / (-2b)
+                            # (C = |dr|^2 - sigma^2): skip those that cannot win.  One branch,
+                            # rarely taken, instead of a 50:50 one on b < 0: for b >= 0 the test
+                            # fails unless C <= 0 (a receding round-off overlap), and then
+                            # pair_contact_time is inf, so the same events win
+                            if (j != i) & (dr.dot(dr) - sigma * sigma < -2.0 * b * cand.time):
+                                tp = pair_contact_time(dr, dv, sigma)
+                                if tp < cand.time:
+                                    cand.time = tp
+                                    cand.kind = ev.PAIR
+                                    cand.partner = j
+                                    cand.pcount = ncoll[j]
+        return cand
+
+    @ti.func
+    def apply(i, p, t):
+        """Collide disks i and p at t; returns p, or -1 when the event was stale."""
+        j = -1
+        if ncoll[p] != ev_pcount[i]:
+            counts[ev.STALE] += 1
+        else:
+            advance(i, t)
+            advance(p, t)
+            d = pos[i] - pos[p]
+            dist = d.norm()
+            sigma = radius[i] + radius[p]
+            max_overlap[None] = ti.max(max_overlap[None], sigma - dist)
+            nrm = d / dist
+            e0 = 0.0
+            if ti.static(INEL):
+                e0 = kinetic(i) + kinetic(p)
+            vv = pair_velocities(vel[i], vel[p], mass[i], mass[p], nrm, par.mu[None], par.v_cut[None],
+                                 par.v_min_pair[None], INEL)
+            vel[i] = vec2(vv[0], vv[1])
+            vel[p] = vec2(vv[2], vv[3])
+            if ti.static(INEL):
+                dissipated[None] += e0 - kinetic(i) - kinetic(p)
+            ncoll[i] += 1
+            ncoll[p] += 1
+            coll_since[i] += 1
+            coll_since[p] += 1
+            counts[ev.PAIR] += 1
+            j = p
+        return j
+
+    return SimpleNamespace(predict=predict, apply=apply)

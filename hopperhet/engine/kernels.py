@@ -1,0 +1,238 @@
+"""The engine's kernels, assembled from the event families the scene has.
+
+``build(e)`` takes an :class:`~.engine.EventEngine` (its fields and compile-time features) and
+returns its kernels: the serialized event loop (``run_events``), the synchronisation
+(``scan_state``, ``prepare_all``), re-prediction of listed disks and the frame export.  Each
+event family lives in its own module of :mod:`.events` with a ``predict`` and an ``apply``
+``ti.func``; a family the scene lacks (no corners, no outlet) is not compiled in
+(``ti.static``).  Prediction asks the families in a fixed order, each improving the candidate
+(time, kind, partner, partner's counter) of the ones before: the cell exit first (its time
+bounds the reach that prunes walls, corners and the outlet), then walls, corners, the outlet,
+and pairs last.
+"""
+from types import SimpleNamespace
+
+import taichi as ti
+
+from hopperhet.engine import calendar, cells, dynamics
+from hopperhet.engine import events as ev
+from hopperhet.engine.events import cell, corner, outlet, pair, wall
+from hopperhet.engine.roots import INF
+
+#: What a prediction carries from family to family.
+Candidate = ti.types.struct(time=ti.f64, kind=ti.i32, partner=ti.i32, pcount=ti.i64)
+
+
+def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families' funcs
+    F = e.features
+    NW, NC, OUTLET = F.n_walls, F.n_corners, F.outlet
+    N, P, NCX, NCY = e.n, e.P, e.ncx, e.ncy
+    SER = e.serial_sync  # synchronisation loops serialized for small N (SERIAL_SYNC_MAX_N)
+    ZENO = int(e.spec.zeno_events)
+    pos, vel, radius, present = e.pos, e.vel, e.radius, e.present
+    coll_since, reins_since = e.coll_since, e.reins_since
+    ev_time, ev_kind, ev_partner, ev_pcount, tree, tree_t = e.ev_time, e.ev_kind, e.ev_partner, e.ev_pcount, e.tree, e.tree_t
+    cell_count, cell_list, disk_cell = e.cell_count, e.cell_list, e.disk_cell
+    wall_p, wall_n, wall_u, wall_b, corner_p = e.wall_p, e.wall_n, e.wall_u, e.wall_b, e.corner_p
+    clock, status, zero_run, counts, scan = e.clock, e.status, e.zero_run, e.counts, e.scan
+
+    @ti.func
+    def fail(code, i, j, kind):
+        """Record the first fault (status: code, disk, partner, kind); the loop stops on it."""
+        if status[0] == 0:
+            status[0] = code
+            status[1] = i
+            status[2] = j
+            status[3] = kind
+
+    core = SimpleNamespace(fail=fail, **vars(dynamics.build(e)))
+    core.__dict__.update(vars(cells.build(e, fail)))
+    cal = calendar.build(e)
+    crossing, walls, corners, pairs = cell.build(e, core), wall.build(e, core), corner.build(e, core), pair.build(e, core)
+    exits = outlet.build(e, core) if OUTLET else None
+    position_at, velocity_at, advance, grav = core.position_at, core.velocity_at, core.advance, core.grav
+    cell_of, block_cell, cell_insert = core.cell_of, core.block_cell, core.cell_insert
+    settle, tree_update = cal.settle, cal.tree_update
+
+    @ti.func
+    def predict(i, t):
+        """Earliest event of disk i from time t, over every family the scene has."""
+        cand = Candidate(time=INF, kind=ev.NONE, partner=-1, pcount=ti.i64(0))
+        if present[i] != 0:
+            G = grav()
+            r = position_at(i, t)
+            v = velocity_at(i, t)
+            R = radius[i]
+            c = disk_cell[i]
+            cx = c % NCX
+            cy = c // NCX
+            cand = crossing.predict(r, v, G, cx, cy, cand)
+            # a wall farther than the disk can travel before its cell exit cannot come first
+            best = cand.time
+            reach = INF
+            if best < INF:
+                reach = v.norm() * best + 0.5 * G * best * best
+            cand = walls.predict(r, v, R, G, reach, cand)
+            # the same bound for corners and the outlet line, squared and with a margin, so it
+            # only skips what the exact tests would reject too (no sqrt for the far ones)
+            reach_m = reach + R + 1e-9 * (1.0 + reach + R)
+            cand = corners.predict(r, v, R, G, reach_m, cand)
+            if ti.static(OUTLET):
+                cand = exits.predict(r, v, G, reach_m, cand)
+            cand = pairs.predict(i, t, r, v, R, cx, cy, cand)
+        ev_time[i] = t + cand.time
+        ev_kind[i] = cand.kind
+        ev_partner[i] = cand.partner
+        ev_pcount[i] = cand.pcount
+
+    @ti.kernel
+    def run_events(t_stop: ti.f64, max_events: ti.i64) -> ti.i64:
+        n = ti.i64(0)
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            while n < max_events and status[0] == 0:
+                i = tree[1]
+                t = ev_time[i]
+                if t != t:
+                    fail(ev.ERR_NAN, i, ev_partner[i], ev_kind[i])
+                    break
+                if not (t < t_stop):
+                    break
+                if t < clock[None]:
+                    fail(ev.ERR_NEGATIVE_TIME, i, ev_partner[i], ev_kind[i])
+                    break
+                if t == clock[None]:
+                    zero_run[None] += 1
+                    if zero_run[None] > ZENO:
+                        fail(ev.ERR_ZENO, i, ev_partner[i], ev_kind[i])
+                        break
+                else:
+                    zero_run[None] = 0
+                clock[None] = t
+                kind = ev_kind[i]
+                p = ev_partner[i]
+                j = -1
+                if kind == ev.PAIR:
+                    j = pairs.apply(i, p, t)
+                elif kind == ev.WALL:
+                    walls.apply(i, p, t)
+                elif kind == ev.CELL:
+                    crossing.apply(i, p)
+                else:
+                    if ti.static(NC > 0):
+                        if kind == ev.CORNER:
+                            corners.apply(i, p, t)
+                    if ti.static(OUTLET):
+                        if kind == ev.OUTLET:
+                            exits.apply(i, t)
+                n += 1
+                for k in range(2):
+                    d = i if k == 0 else j
+                    if d >= 0:
+                        predict(d, t)
+                        tree_update(d)
+        return n
+
+    @ti.kernel
+    def prepare_all(t: ti.f64):
+        """One launch: cells rebuilt in disk order and the re-insertion queue retried (serial),
+        then, unless that failed, every disk predicted and the calendar rebuilt."""
+        ti.loop_config(serialize=True)
+        for c in range(NCX * NCY):
+            cell_count[c] = 0
+        ti.loop_config(serialize=True)
+        for i in range(N):
+            if present[i] != 0:
+                cell_insert(i, cell_of(pos[i]))
+            else:
+                disk_cell[i] = -1
+        if ti.static(OUTLET):
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                exits.retry_queue(t)
+        ti.loop_config(serialize=SER)
+        for i in range(N):
+            if status[0] == 0:  # a full cell stops here: _check_status reports it
+                predict(i, t)
+        ti.loop_config(serialize=SER)
+        for k in range(P):
+            tree[P + k] = k if k < N else -1
+            if k < N:
+                tree_t[P + k] = ev_time[k]
+            else:
+                tree_t[P + k] = INF
+        ti.loop_config(serialize=True)
+        for m in range(P - 1):
+            settle(P - 1 - m)
+
+    @ti.kernel
+    def predict_listed(t: ti.f64, disks: ti.types.ndarray()):
+        """Serial: re-predict the listed disks (repeats allowed) at time t, in list order."""
+        ti.loop_config(serialize=True)
+        for m in range(disks.shape[0]):
+            predict(disks[m], t)
+
+    @ti.kernel
+    def calendar_listed(disks: ti.types.ndarray()):
+        """Serial: replay the listed disks' calendar paths, in list order."""
+        ti.loop_config(serialize=True)
+        for m in range(disks.shape[0]):
+            tree_update(disks[m])
+
+    @ti.kernel
+    def scan_state(t: ti.f64, advance_first: ti.template()):
+        """Parallel min/max scans (thread-count independent): overlap, NaN, surface; with
+        ``advance_first`` every present disk is first advanced to t and the clock set to t
+        (the synchronisation, in one launch)."""
+        if ti.static(advance_first):
+            ti.loop_config(serialize=SER)
+            for i in range(N):
+                if present[i] != 0:
+                    advance(i, t)
+            clock[None] = t
+        scan[0] = -INF
+        scan[1] = 0.0
+        scan[2] = -INF
+        ti.loop_config(serialize=SER)
+        for i in range(N):
+            if present[i] != 0:
+                p = pos[i]
+                v = vel[i]
+                if p[0] != p[0] or p[1] != p[1] or v[0] != v[0] or v[1] != v[1]:
+                    ti.atomic_max(scan[1], 1.0)
+                ti.atomic_max(scan[2], p[1])
+                c = cell_of(p)
+                for m in range(9):
+                    cc = block_cell(c, m)
+                    if cc >= 0:
+                        for s in range(cell_count[cc]):
+                            j = cell_list[cc, s]
+                            if j > i:
+                                ti.atomic_max(scan[0], radius[i] + radius[j] - (p - pos[j]).norm())
+                for w in ti.static(range(NW)):
+                    dw = wall_n[w].dot(p - wall_p[w])
+                    if wall_b[w] == 0 or (p - wall_p[w]).dot(wall_u[w]) >= 0.0:
+                        ti.atomic_max(scan[0], radius[i] - dw)
+                for k in ti.static(range(NC)):
+                    ti.atomic_max(scan[0], radius[i] - (p - corner_p[k]).norm())
+
+    @ti.kernel
+    def export_frame(p_out: ti.types.ndarray(), v_out: ti.types.ndarray(), present_out: ti.types.ndarray(),
+                     coll_out: ti.types.ndarray(), reins_out: ti.types.ndarray(), counts_out: ti.types.ndarray()):
+        """Copy the synchronised per-disk state and the event counts out and reset the
+        since-counters (one launch)."""
+        for k in ti.static(range(ev.N_COUNTS)):
+            counts_out[k] = counts[k]
+        ti.loop_config(serialize=SER)
+        for i in range(N):
+            for d in ti.static(range(2)):
+                p_out[i, d] = pos[i][d]
+                v_out[i, d] = vel[i][d]
+            present_out[i] = present[i]
+            coll_out[i] = coll_since[i]
+            reins_out[i] = reins_since[i]
+            coll_since[i] = 0
+            reins_since[i] = 0
+
+    return SimpleNamespace(run_events=run_events, prepare_all=prepare_all, predict_listed=predict_listed,
+                           calendar_listed=calendar_listed, scan_state=scan_state, export_frame=export_frame)
