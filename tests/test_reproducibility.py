@@ -131,16 +131,20 @@ def test_different_seeds_give_different_files(tmp_path):
 
 
 # --------------------------------------------------------------------------- threads
-def test_serial_and_parallel_synchronisation_give_identical_files(tmp_path, monkeypatch):
-    """The synchronisation kernels serialized (the default for small N) or parallel: same file,
-    for the hopper (re-insertion, queue, outlet) as for the box."""
+@pytest.mark.parametrize("overrides", [BOX, pytest.param(HOPPER, marks=pytest.mark.long)], ids=["box", "hopper"])
+def test_serial_and_parallel_synchronisation_give_identical_files(tmp_path, monkeypatch, overrides):
+    """The synchronisation kernels serialized (the default for small N) or parallel: same file.
+    The hopper form (re-insertion, queue, outlet) compiles the hopper's kernels twice, about
+    four minutes of a CI run, so it is behind -m long; CI runs the box form."""
     from hopperhet.engine.engine import serial_sync
 
+    n = int(next(o for o in overrides if o.startswith("particles.n=")).split("=")[1])
     for mode in ("serial", "parallel"):
         monkeypatch.setenv("HOPPERHET_SYNC_LOOPS", mode)
-        assert serial_sync(80) == (mode == "serial")
-        summary = _run(HOPPER, tmp_path / f"{mode}.h5")
-        assert summary.events["exited"] > 0
+        assert serial_sync(n) == (mode == "serial")
+        summary = _run(overrides, tmp_path / f"{mode}.h5")
+        if 'scene="hopper"' in overrides:
+            assert summary.events["exited"] > 0
     assert_identical(tmp_path / "serial.h5", tmp_path / "parallel.h5")
     _assert_same_checkpoint(tmp_path / "serial.h5", tmp_path / "parallel.h5")
 
