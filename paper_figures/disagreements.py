@@ -147,12 +147,9 @@ def measure(results_path: Path) -> dict:
 
 def by_velocity(rows: list[dict], tolerance: float = 0.10) -> list[dict]:
     """Runs whose v_f agree within ``tolerance`` (relative), with means and standard errors."""
-    groups: list[list[dict]] = []
-    for row in sorted(rows, key=lambda r: r["v_f"]):
-        if groups and abs(row["v_f"] - groups[-1][0]["v_f"]) <= tolerance * row["v_f"]:
-            groups[-1].append(row)
-        else:
-            groups.append([row])
+    from hopperhet.figures.common import cluster_by_value
+
+    groups = cluster_by_value(rows, lambda r: r["v_f"], tolerance)
 
     def stat(values):
         v = np.asarray([x for x in values if math.isfinite(x)])

@@ -63,20 +63,10 @@ def measure(path: Path) -> dict:
     }
 
 
-def groups_by_vf(rows: list[dict]) -> list[list[dict]]:
-    out: list[list[dict]] = []
-    for row in sorted(rows, key=lambda r: r["v_f"]):
-        if out and abs(row["v_f"] - out[-1][0]["v_f"]) <= VF_TOLERANCE * row["v_f"]:
-            out[-1].append(row)
-        else:
-            out.append([row])
-    return out
-
-
 def figure(rows: list[dict], stem: Path) -> list[Path]:
-    from hopperhet.figures.common import group_colors, new_figure, save_figure
+    from hopperhet.figures.common import cluster_by_value, group_colors, new_figure, save_figure
 
-    groups = groups_by_vf(rows)
+    groups = cluster_by_value(rows, lambda r: r["v_f"], VF_TOLERANCE)
     colors = group_colors(len(groups))
     fig = new_figure((7.0, 2.8))
     axes = fig.subplots(1, 3)

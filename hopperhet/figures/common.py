@@ -21,7 +21,7 @@ import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -73,23 +73,31 @@ def _vf(result: AnalysisResult) -> float:
     return v if math.isfinite(v) else math.nan
 
 
-def group_by_vf(results: Iterable[AnalysisResult], tolerance: float = VF_TOLERANCE) -> list[VfGroup]:
-    """Group runs by v_f: sorted by v_f, a run joins the current group when its v_f is within
-    ``tolerance`` (relative) of the group's first (smallest) v_f.  Runs with an unknown v_f
-    form one last group.  Order within a group follows the input order."""
-    items = list(results)
-    known = sorted((r for r in items if math.isfinite(_vf(r))), key=_vf)
-    groups: list[list[AnalysisResult]] = []
-    for r in known:
-        if groups:
-            ref = _vf(groups[-1][0])
-            if abs(_vf(r) - ref) <= tolerance * max(abs(ref), abs(_vf(r))) or (ref == 0 and _vf(r) == 0):
-                groups[-1].append(r)
+def cluster_by_value(items: Iterable, value: Callable[[object], float], tolerance: float) -> list[list]:
+    """Items sorted by ``value`` and split into runs of near-equal values: an item joins the
+    current cluster when its value is within ``tolerance`` (relative) of the cluster's first
+    (smallest) value.  Items whose value is not finite form one last cluster, in input order."""
+    items = list(items)
+    known = sorted((x for x in items if math.isfinite(value(x))), key=value)
+    clusters: list[list] = []
+    for x in known:
+        if clusters:
+            ref, v = value(clusters[-1][0]), value(x)
+            if abs(v - ref) <= tolerance * max(abs(ref), abs(v)) or (ref == 0 and v == 0):
+                clusters[-1].append(x)
                 continue
-        groups.append([r])
-    unknown = [r for r in items if not math.isfinite(_vf(r))]
+        clusters.append([x])
+    unknown = [x for x in items if not math.isfinite(value(x))]
     if unknown:
-        groups.append(unknown)
+        clusters.append(unknown)
+    return clusters
+
+
+def group_by_vf(results: Iterable[AnalysisResult], tolerance: float = VF_TOLERANCE) -> list[VfGroup]:
+    """Group runs by v_f (:func:`cluster_by_value` on the measured mean v_f).  Order within a
+    group follows the input order."""
+    items = list(results)
+    groups = cluster_by_value(items, _vf, tolerance)
     out = []
     for g in groups:
         order = {id(r): k for k, r in enumerate(items)}
