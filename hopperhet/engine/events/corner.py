@@ -11,15 +11,14 @@ from types import SimpleNamespace
 import taichi as ti
 
 from hopperhet.engine import events as ev
-from hopperhet.engine.collision import wall_velocity
+from hopperhet.engine.events.wall import build_reflection
 from hopperhet.engine.prediction import corner_contact_time
 
 
 def build(e, core) -> SimpleNamespace:
-    INEL, NC = e.features.inelastic, e.features.n_corners
-    pos, vel, radius, par, corner_p = e.pos, e.vel, e.radius, e.par, e.corner_p
-    ncoll, coll_since, counts, dissipated, max_overlap = e.ncoll, e.coll_since, e.counts, e.dissipated, e.max_overlap
-    advance, kinetic = core.advance, core.kinetic
+    NC = e.features.n_corners
+    pos, radius, par, corner_p, max_overlap = e.pos, e.radius, e.par, e.corner_p, e.max_overlap
+    advance, reflect = core.advance, build_reflection(e, core)
     vec2 = ti.types.vector(2, ti.f64)
 
     @ti.func
@@ -46,13 +45,6 @@ def build(e, core) -> SimpleNamespace:
                 d = pos[i] - corner_p[k]
         dist = d.norm()
         max_overlap[None] = ti.max(max_overlap[None], radius[i] - dist)
-        e0 = kinetic(i)
-        vel[i] = wall_velocity(vel[i], d / dist, par.mu_wall[None], par.wall_restitution[None], par.v_cut[None],
-                               par.v_min_wall[None], INEL)
-        if ti.static(INEL):
-            dissipated[None] += e0 - kinetic(i)
-        ncoll[i] += 1
-        coll_since[i] += 1
-        counts[ev.CORNER] += 1
+        reflect(i, d / dist, ev.CORNER)
 
     return SimpleNamespace(predict=predict, apply=apply)

@@ -19,12 +19,35 @@ from hopperhet.engine.collision import wall_velocity
 from hopperhet.engine.prediction import wall_contact_time
 
 
+def build_reflection(e, core):
+    """``reflect(i, nrm, kind)``: disk i, already at the contact, reflected off a fixed surface of
+    unit normal ``nrm`` (:func:`~hopperhet.engine.collision.wall_velocity`), with the energy it
+    loses, its collision counters and the count of event ``kind``.  Walls and corners share it."""
+    INEL = e.features.inelastic
+    vel, par = e.vel, e.par
+    ncoll, coll_since, counts, dissipated = e.ncoll, e.coll_since, e.counts, e.dissipated
+    kinetic = core.kinetic
+
+    @ti.func
+    def reflect(i, nrm, kind: ti.template()):
+        e0 = kinetic(i)
+        vel[i] = wall_velocity(vel[i], nrm, par.mu_wall[None], par.wall_restitution[None], par.v_cut[None],
+                               par.v_min_wall[None], INEL)
+        if ti.static(INEL):
+            dissipated[None] += e0 - kinetic(i)
+        ncoll[i] += 1
+        coll_since[i] += 1
+        counts[kind] += 1
+
+    return reflect
+
+
 def build(e, core) -> SimpleNamespace:
-    INEL, NW = e.features.inelastic, e.features.n_walls
-    pos, vel, radius, par = e.pos, e.vel, e.radius, e.par
+    NW = e.features.n_walls
+    pos, radius = e.pos, e.radius
     wall_p, wall_n, wall_u, wall_b = e.wall_p, e.wall_n, e.wall_u, e.wall_b
-    ncoll, coll_since, counts, dissipated, max_overlap = e.ncoll, e.coll_since, e.counts, e.dissipated, e.max_overlap
-    advance, kinetic = core.advance, core.kinetic
+    max_overlap = e.max_overlap
+    advance, reflect = core.advance, build_reflection(e, core)
     vec2 = ti.types.vector(2, ti.f64)
 
     @ti.func
@@ -49,13 +72,6 @@ def build(e, core) -> SimpleNamespace:
             if p == w:
                 nrm = wall_n[w]
                 max_overlap[None] = ti.max(max_overlap[None], radius[i] - nrm.dot(pos[i] - wall_p[w]))
-        e0 = kinetic(i)
-        vel[i] = wall_velocity(vel[i], nrm, par.mu_wall[None], par.wall_restitution[None], par.v_cut[None],
-                               par.v_min_wall[None], INEL)
-        if ti.static(INEL):
-            dissipated[None] += e0 - kinetic(i)
-        ncoll[i] += 1
-        coll_since[i] += 1
-        counts[ev.WALL] += 1
+        reflect(i, nrm, ev.WALL)
 
     return SimpleNamespace(predict=predict, apply=apply)
