@@ -121,7 +121,7 @@ def write_c_input(path: Path, e, st: dict) -> None:
     with open(path, "wb") as fh:
         fh.write(b"EDMDBOX1")
         for a in (h, par, walls, np.asarray(st["pos"], np.float64), np.asarray(st["vel"], np.float64),
-                  e.radius.to_numpy().astype(np.float64), e.mass.to_numpy().astype(np.float64),
+                  e.disk_array("radius").astype(np.float64), e.disk_array("mass").astype(np.float64),
                   np.asarray(st["ncoll"], np.int64), np.asarray(st["present"], np.int32)):
             fh.write(np.ascontiguousarray(a).astype(a.dtype.newbyteorder("<")).tobytes())
 
@@ -176,7 +176,7 @@ def time_taichi(case: dict, out_dir: Path, events: int, final: str | None) -> di
         info = e.synchronise(t_end)
         out["overlap_at_clock"] = info["overlap"]
         with open(final, "wb") as fh:
-            for a in (e.pos.to_numpy(), e.vel.to_numpy(), e.ncoll.to_numpy()):
+            for a in (e.disk_array("pos"), e.disk_array("vel"), e.disk_array("ncoll")):
                 fh.write(np.ascontiguousarray(a).tobytes())
     return out
 

@@ -159,7 +159,7 @@ class Simulation:
             if held is not None and held[0] == k:  # frame() read this synchronisation's state already
                 pos, present = held[1], held[2]
             else:  # no frame at this synchronisation (before discard_time)
-                pos, present = self.engine.pos.to_numpy(), self.engine.present.to_numpy()
+                pos, present = self.engine.disk_array("pos"), self.engine.disk_array("present")
             surface = self.insertion_surface(k, pos, present)
         self.engine.prepare(self.config.run.sync_time(k), surface=surface)
 

@@ -17,7 +17,7 @@ def _box(*extra):
 
 def _energy(sim):
     e = sim.engine
-    v, p, m = e.vel.to_numpy(), e.pos.to_numpy(), sim.scene.mass
+    v, p, m = e.disk_array("vel"), e.disk_array("pos"), sim.scene.mass
     return float(np.sum(0.5 * m * np.einsum("ij,ij->i", v, v)) + np.sum(m * sim.config.gravity * p[:, 1]))
 
 
@@ -41,9 +41,9 @@ def _advance(sim, n_events, dt=0.25):
 def _check_cells(sim):
     """Population and cell membership: every present disk in exactly the cell it is filed in."""
     e = sim.engine
-    present = e.present.to_numpy()
+    present = e.disk_array("present")
     counts, lists = e.cell_count.to_numpy(), e.cell_list.to_numpy()
-    cell_of, slot = e.disk_cell.to_numpy(), e.disk_slot.to_numpy()
+    cell_of, slot = e.disk_array("disk_cell"), e.disk_array("disk_slot")
     members = np.concatenate([lists[c, : counts[c]] for c in range(len(counts))])
     assert sorted(members.tolist()) == np.flatnonzero(present).tolist()
     for i in np.flatnonzero(present):
@@ -101,26 +101,64 @@ def test_resting_disk_with_guard_keeps_bouncing(taichi_runtime):
     n = sim.engine.run(0.01, 10**8)
     assert n > 0 and sim.engine.event_counts()["wall"] == n
     sim.engine.synchronise(0.01)
-    y = sim.engine.pos.to_numpy()[0, 1]
+    y = sim.engine.disk_array("pos")[0, 1]
     assert 0.5 - 1e-12 <= y <= 0.5 + 1e-12  # bounce height v_min^2 / 2g = 5e-13
 
 
 def test_rebind_takes_runtime_constants_and_refuses_other_kernels(taichi_runtime):
-    """A compiled engine re-bound to a spec that differs only in runtime constants runs it
-    (the pool of compiled engines relies on this); any compiled-in difference is refused."""
+    """A compiled engine re-bound to a spec that differs only in runtime constants and sizes
+    within its capacities runs it (the pool of compiled engines relies on this); any
+    compiled-in difference, or a size past the capacities, is refused."""
     import dataclasses
+
+    from hopperhet.engine.engine import MIN_DISK_CAPACITY
+    from hopperhet.geometry import box_geometry
 
     cfg = _box("particles.n=2", "particles.fraction_small=1", "box.width=10", "box.height=10")
     sim = Simulation(cfg)
     e = sim.engine
     spec = e.spec
-    e.rebind(dataclasses.replace(spec, mu=0.5, seed=7))
-    assert e.par.mu[None] == 0.5 and e.seed[None] == 7
-    with pytest.raises(ValueError, match="RUNTIME_FIELDS"):
-        e.rebind(dataclasses.replace(spec, cell_capacity=spec.cell_capacity + 1))
+    e.rebind(dataclasses.replace(spec, mu=0.5, seed=7, cell_capacity=3))
+    assert e.par.mu[None] == 0.5 and e.seed[None] == 7 and e.dims.cap[None] == 3
+    n = 50
+    e.rebind(dataclasses.replace(spec, geometry=box_geometry(20.5, 30.5), radius=np.full(n, 0.5), mass=np.ones(n)))
+    assert (e.n, e.dims.n[None], e.dims.ncx[None], e.dims.ncy[None]) == (n, n, 20, 30)
     with pytest.raises(ValueError, match="RUNTIME_FIELDS"):
         e.rebind(dataclasses.replace(spec, mu=1.0, mu_wall=1.0))  # the elastic kernel has no inelastic branch
-    assert e.spec.mu == 0.5  # a refused spec leaves the engine as it was
+    big = MIN_DISK_CAPACITY + 1
+    with pytest.raises(ValueError, match="other capacities"):
+        e.rebind(dataclasses.replace(spec, radius=np.full(big, 0.5), mass=np.ones(big)))
+    with pytest.raises(ValueError, match="other capacities"):
+        e.rebind(dataclasses.replace(spec, cell_capacity=e.SLOTS + 1))
+    assert e.n == n and e.spec.mu == 0.8  # a refused spec leaves the engine as it was
+
+
+def test_scenes_of_other_sizes_share_one_engine_and_leave_nothing_behind(taichi_runtime):
+    """Boxes of 300 disks, then 700 in a wider box, then the 300 again run on one compiled
+    engine (the pool's), and the second 300-disk run is bitwise the first: what the larger scene
+    left in the entries past 300 disks and the cells past its grid is never read."""
+    from hopperhet.engine.engine import EventEngine
+    from hopperhet.scenes import build_scene
+
+    def run(n, width):
+        sim = Simulation(_box(f"particles.n={n}", f"box.width={width}", "box.area_fraction=0.6",
+                              "box.initial_speed=1"))
+        sim.start()
+        _advance(sim, 30_000)
+        return sim.engine, sim.engine.get_state(), sim
+
+    keys = [EventEngine.compile_key(build_scene(_box(f"particles.n={n}", f"box.width={w}")).spec)
+            for n, w in ((300, 20), (700, 36))]
+    assert keys[0] == keys[1]
+    e1, first, s1 = run(300, 20)
+    del s1
+    e2, other, s2 = run(700, 36)
+    assert e2 is e1 and len(other["pos"]) == 700
+    del s2
+    e3, again, _ = run(300, 20)
+    assert e3 is e1
+    for name, value in first.items():
+        assert np.asarray(value).tobytes() == np.asarray(again[name]).tobytes(), name
 
 
 @settings(max_examples=60, deadline=None)

@@ -74,8 +74,8 @@ class Outcome:
 
 
 def _energy(engine, gravity: float) -> float:
-    p, v, m = engine.pos.to_numpy(), engine.vel.to_numpy(), engine.mass.to_numpy()
-    live = engine.present.to_numpy() != 0
+    p, v, m = engine.disk_array("pos"), engine.disk_array("vel"), engine.disk_array("mass")
+    live = engine.disk_array("present") != 0
     return float(np.sum((0.5 * m * np.einsum("ij,ij->i", v, v) + m * gravity * p[:, 1])[live]))
 
 
@@ -121,14 +121,28 @@ def drive(engine, out: Outcome, *, budget_s: float, batch: int = 200_000, t_stop
     return out
 
 
+class _Case:
+    """The owner of the last engine :func:`_engine` handed out (hopperhet.engine.pool keeps an
+    engine for reuse once its owner is gone)."""
+
+
+_OWNER: list = [None]
+
+
 def _engine(geometry, radius, mass=None, **spec):
-    from hopperhet.engine.engine import EngineSpec, EventEngine
+    """An engine for the scene, from the pool: a case's engine is free for the next case once
+    the next one asks (cases run one after another), so cases that fit the same capacities
+    share one compile."""
+    from hopperhet.engine.engine import EngineSpec
+    from hopperhet.engine.pool import engine_for
     from hopperhet.runtime import ensure_taichi
 
     ensure_taichi()
     radius = np.asarray(radius, dtype=np.float64)
     mass = (2.0 * radius) ** 2 if mass is None else np.asarray(mass, dtype=np.float64)
-    return EventEngine(EngineSpec(geometry=geometry, radius=radius, mass=mass, **spec))
+    _OWNER[0] = None
+    _OWNER[0] = owner = _Case()
+    return engine_for(EngineSpec(geometry=geometry, radius=radius, mass=mass, **spec), owner)
 
 
 def _box_sim(*overrides, general=False):
@@ -191,7 +205,7 @@ def resting(size: str, pile: str, v_min_wall: float) -> Outcome:
     out = Outcome(f"resting_{pile}_vmin{v_min_wall:g}", size, len(pos), events)
     drive(e, out, budget_s=_budget(size))
     if out.error is None:
-        out.extra["largest_displacement"] = float(np.max(np.abs(e.pos.to_numpy() - pos)))
+        out.extra["largest_displacement"] = float(np.max(np.abs(e.disk_array("pos") - pos)))
         out.notes = f"largest displacement {out.extra['largest_displacement']:.3g}"
     return out
 
@@ -210,7 +224,7 @@ def settled_pile(size: str) -> Outcome:
     pre = drive(e, Outcome("settle", size, n, settle), budget_s=_budget(size))
     out = drive(e, Outcome("settled_pile", size, n, events), budget_s=_budget(size))
     out.error = out.error or pre.error
-    m, v = e.mass.to_numpy(), e.vel.to_numpy()
+    m, v = e.disk_array("mass"), e.disk_array("vel")
     out.extra["kinetic_per_disk"] = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", v, v))) / n
     out.extra["events_per_time_unit"] = out.events / max(out.sim_time - pre.sim_time, 1e-300)
     out.notes = (f"settled for {pre.events:,} events to t = {pre.sim_time:.4g}; then {out.events:,} events over "
@@ -467,8 +481,8 @@ def test_sub_ulp_approach_at_contact(taichi_runtime):
     out = drive(e, Outcome("sub_ulp_pair", SHORT, 2, 10_000), budget_s=30.0, t_stop=1.0)
     out.assert_clean()
     assert out.counts["pair"] >= 1
-    v = e.vel.to_numpy()
-    p = e.pos.to_numpy()
+    v = e.disk_array("vel")
+    p = e.disk_array("pos")
     n = (p[0] - p[1]) / np.linalg.norm(p[0] - p[1])
     assert (v[0] - v[1]) @ n >= 1e-6 * (1 - 1e-9)  # the pair separates at v_min_pair
 

@@ -1,7 +1,8 @@
 """The cell grid: which cell a point is in, the 3 x 3 block around a cell, and the cell lists.
 
 Cells are at least the largest diameter wide, so a disk's possible partners are in the 3 x 3
-block of its cell.  cell_list[c, :cell_count[c]] holds cell c's disks (slot order is the
+block of its cell.  Cell c is column c % STRIDE, row c // STRIDE of the dims.ncx x dims.ncy grid
+(STRIDE: the engine's power-of-two column capacity).  cell_list[c, :cell_count[c]] holds cell c's disks (slot order is the
 order of insertion); disk_cell[i] and disk_slot[i] locate disk i (-1: absent).  Invariant:
 every present disk is listed exactly once, in the cell that holds its centre (kept by the
 cell-crossing event, rebuilt in disk order at each synchronisation).
@@ -16,32 +17,32 @@ from hopperhet.engine import events as ev
 def build(e, fail) -> SimpleNamespace:
     """cell_of, block_cell, cell_insert (``fail`` with ERR_CELL_OVERFLOW when the cell is full),
     cell_remove over engine ``e``'s fields."""
-    NCX, NCY, CAP = e.ncx, e.ncy, e.cap
-    par = e.par
+    STRIDE = e.STRIDE
+    par, dims = e.par, e.dims
     cell_count, cell_list, disk_cell, disk_slot = e.cell_count, e.cell_list, e.disk_cell, e.disk_slot
 
     @ti.func
     def cell_of(p):
         cx = ti.cast(ti.floor((p[0] - par.lo_x[None]) / par.cell_w[None]), ti.i32)
         cy = ti.cast(ti.floor((p[1] - par.lo_y[None]) / par.cell_h[None]), ti.i32)
-        cx = ti.min(ti.max(cx, 0), NCX - 1)
-        cy = ti.min(ti.max(cy, 0), NCY - 1)
-        return cy * NCX + cx
+        cx = ti.min(ti.max(cx, 0), dims.ncx[None] - 1)
+        cy = ti.min(ti.max(cy, 0), dims.ncy[None] - 1)
+        return cy * STRIDE + cx
 
     @ti.func
     def block_cell(c, m):
         """Cell m (0..8, rows from the bottom) of the 3 x 3 block around cell c; -1 off the grid."""
-        nx = c % NCX + m % 3 - 1
-        ny = c // NCX + m // 3 - 1
+        nx = c % STRIDE + m % 3 - 1
+        ny = c // STRIDE + m // 3 - 1
         cc = -1
-        if 0 <= nx < NCX and 0 <= ny < NCY:
-            cc = ny * NCX + nx
+        if 0 <= nx < dims.ncx[None] and 0 <= ny < dims.ncy[None]:
+            cc = ny * STRIDE + nx
         return cc
 
     @ti.func
     def cell_insert(i, c):
         k = cell_count[c]
-        if k >= CAP:
+        if k >= dims.cap[None]:
             fail(ev.ERR_CELL_OVERFLOW, i, c, 0)
         else:
             cell_list[c, k] = i

@@ -11,6 +11,14 @@ State (all f64 unless noted; N disks, C cells):
     tree [2P] i32   tournament tree over ev_time (P = next power of two >= N); tree[1] is next
     cell_count [C] i32, cell_list [C, cap] i32, disk_cell [N] i32, disk_slot [N] i32
 
+Fields are allocated to capacities, not to the scene's sizes: P disks (MIN_DISK_CAPACITY at
+least), a cell grid of STRIDE columns (a power of two, so cell c is column c % STRIDE and row
+c // STRIDE without a division) by ROWS rows, and SLOTS list slots per cell.  The scene's own
+sizes (N, the columns and rows it uses, the per-cell limit cap) are runtime values in
+``EventEngine.dims``, so scenes within the same capacities share compiled kernels
+(:meth:`EventEngine.compile_key`): a sweep over openings, widths or disk counts compiles once
+per process.  Entries past the scene's sizes are never read.
+
 Disks are advanced lazily: only the disks an event touches are moved to the event time.
 The event loop (:meth:`EventEngine.run`) is one serialized kernel that processes events
 until a stop time or a batch size; Python runs only between batches.  At each
@@ -135,6 +143,19 @@ def packing_capacity(cell_w: float, cell_h: float, d_min: float) -> int:
     return int(math.floor((cell_w + d) * (cell_h + d) / (0.25 * math.pi * d * d))) + 1
 
 
+#: Smallest capacities of an engine (disks, cell columns, cell rows, slots per cell): the
+#: scenes of a sweep, a calibration or a test session share one compiled engine as long as
+#: they fit, at the cost of a few unused entries (a 1024-disk capacity for a 6-disk test).
+MIN_DISK_CAPACITY = 1024
+MIN_COLUMNS = 32
+MIN_ROWS = 64
+MIN_SLOTS = 8
+
+#: The engine's runtime sizes, members of the struct field ``EventEngine.dims`` (kernels read
+#: ``dims.n[None]``): the disk count, the cell grid's columns and rows, the most disks a cell
+#: may hold (more stops the run with ERR_CELL_OVERFLOW) and the zero-time event limit.
+RUNTIME_SIZES = ("n", "ncx", "ncy", "cap", "zeno")
+
 #: Largest disk count whose synchronisation kernels run serialized (``HOPPERHET_SYNC_LOOPS``,
 #: :func:`hopperhet.runtime.sync_loops`, overrides it).  The per-disk work of a synchronisation
 #: is under 0.2 us, so below some thousands of disks a parallel loop can only add its launch
@@ -164,20 +185,41 @@ class EventEngine:
     """Owns the Taichi state of one scene and its compiled kernels (see module docstring)."""
 
     #: EngineSpec fields that are only loaded into fields (:meth:`_load_constants`); every other
-    #: field, the features, the disk count, the largest radius, the box extent and the
-    #: synchronisation loop mode are baked into the compiled kernels (:meth:`compile_key`).
+    #: field, the features, the capacities and the synchronisation loop mode are baked into the
+    #: compiled kernels (:meth:`compile_key`).
     RUNTIME_FIELDS = frozenset({"geometry", "radius", "mass", "seed", "gravity", "mu", "mu_wall",
                                 "wall_normal_restitution", "v_cut", "v_min_wall", "v_min_pair", "p_reflect",
-                                "insert_height"})
+                                "insert_height", "cell_capacity", "zeno_events"})
+
+    @staticmethod
+    def sizes(spec: EngineSpec) -> dict:
+        """The scene's sizes: n disks, an ncx x ncy grid of cells cell_w x cell_h no smaller than
+        the largest diameter (with a hair of margin for round-off), at most cap disks a cell."""
+        n = int(len(spec.radius))
+        g = spec.geometry
+        d_max = 2.0 * float(np.max(spec.radius))
+        width, height = g.hi[0] - g.lo[0], g.hi[1] - g.lo[1]
+        ncx = max(1, int(math.floor(width / (d_max * (1.0 + 1e-9)))))
+        ncy = max(1, int(math.floor(height / (d_max * (1.0 + 1e-9)))))
+        cell_w, cell_h = width / ncx, height / ncy
+        cap = int(spec.cell_capacity) or packing_capacity(cell_w, cell_h, 2.0 * float(np.min(spec.radius)))
+        return dict(n=n, ncx=ncx, ncy=ncy, cell_w=cell_w, cell_h=cell_h, cap=cap)
+
+    @classmethod
+    def capacities(cls, spec: EngineSpec) -> tuple:
+        """(P, STRIDE, ROWS, SLOTS): the powers of two, no smaller than the MIN_ values, that hold
+        the scene's disks, cell columns, cell rows and slots per cell."""
+        z = cls.sizes(spec)
+        return (_next_pow2(max(z["n"], MIN_DISK_CAPACITY)), _next_pow2(max(z["ncx"], MIN_COLUMNS)),
+                _next_pow2(max(z["ncy"], MIN_ROWS)), _next_pow2(max(z["cap"], MIN_SLOTS)))
 
     @classmethod
     def compile_key(cls, spec: EngineSpec) -> tuple:
         """What the compiled kernels depend on: two specs with equal keys can share them."""
         import dataclasses
 
-        g = spec.geometry
-        parts = [spec.features, len(spec.radius), serial_sync(len(spec.radius)), float(np.max(spec.radius)),
-                 float(np.min(spec.radius)), tuple(g.lo), tuple(g.hi)]
+        caps = cls.capacities(spec)
+        parts = [spec.features, caps, serial_sync(caps[0])]
         parts += [(f.name, getattr(spec, f.name)) for f in dataclasses.fields(spec) if f.name not in cls.RUNTIME_FIELDS]
         return tuple(parts)
 
@@ -186,36 +228,41 @@ class EventEngine:
         seconds): loads its constants; the state then comes from :meth:`load` or :meth:`set_state`
         as for a new engine.  ValueError if ``spec`` needs other kernels."""
         if self.compile_key(spec) != self._compile_key:
-            raise ValueError("rebind: the spec differs from the compiled one outside EventEngine.RUNTIME_FIELDS")
-        self.spec = spec
+            raise ValueError("rebind: the spec differs from the compiled one outside EventEngine.RUNTIME_FIELDS "
+                             "or needs other capacities")
+        self._set_spec(spec)
         self._load_constants()
 
     def __init__(self, spec: EngineSpec):
-        self.spec = spec
         self.features = spec.features
-        n = int(len(spec.radius))
-        self.n = n
-        g = spec.geometry
-        d_max = 2.0 * float(np.max(spec.radius))
-        width, height = g.hi[0] - g.lo[0], g.hi[1] - g.lo[1]
-        # cells no smaller than the largest diameter (with a hair of margin for round-off)
-        self.ncx = max(1, int(math.floor(width / (d_max * (1.0 + 1e-9)))))
-        self.ncy = max(1, int(math.floor(height / (d_max * (1.0 + 1e-9)))))
-        self.cell_w = width / self.ncx
-        self.cell_h = height / self.ncy
-        self.n_cells = self.ncx * self.ncy
-        d_min = 2.0 * float(np.min(spec.radius))
-        self.cap = int(spec.cell_capacity) or packing_capacity(self.cell_w, self.cell_h, d_min)
-        self.P = _next_pow2(max(n, 2))
-        self.serial_sync = serial_sync(n)
+        self.P, self.STRIDE, self.ROWS, self.SLOTS = self.capacities(spec)
+        self.serial_sync = serial_sync(self.P)  # P <= SERIAL_SYNC_MAX_N (a power of two) iff n is
+        self._set_spec(spec)
         self._compile_key = self.compile_key(spec)
         self._allocate()
         self._load_constants()
         self._build_kernels()
 
+    def _set_spec(self, spec: EngineSpec) -> None:
+        self.spec = spec
+        z = self.sizes(spec)
+        self.n, self.ncx, self.ncy, self.cap = z["n"], z["ncx"], z["ncy"], z["cap"]
+        self.cell_w, self.cell_h = z["cell_w"], z["cell_h"]
+        self.n_cells = self.ncx * self.ncy
+
+    def disk_array(self, name: str) -> np.ndarray:
+        """A per-disk field's values for the scene's n disks (the field holds P entries)."""
+        return getattr(self, name).to_numpy()[: self.n]
+
+    def _put(self, name: str, values, dtype) -> None:
+        """Fill a per-disk field from n values (the entries past n zeroed)."""
+        a = np.zeros((self.P, 2) if name in ("pos", "vel") else (self.P,), dtype=dtype)
+        a[: self.n] = np.asarray(values, dtype=dtype).reshape((self.n,) + a.shape[1:])
+        getattr(self, name).from_numpy(a)
+
     # ------------------------------------------------------------------ fields
     def _allocate(self):
-        n, f64, i32, i64 = self.n, ti.f64, ti.i32, ti.i64
+        n, f64, i32, i64 = self.P, ti.f64, ti.i32, ti.i64
         self.pos = ti.Vector.field(2, f64, n)
         self.vel = ti.Vector.field(2, f64, n)
         self.t_loc = ti.field(f64, n)
@@ -232,8 +279,8 @@ class EventEngine:
         self.ev_pcount = ti.field(i64, n)
         self.tree = ti.field(i32, 2 * self.P)
         self.tree_t = ti.field(f64, 2 * self.P)  # event time of the node's winner (no indirection)
-        self.cell_count = ti.field(i32, self.n_cells)
-        self.cell_list = ti.field(i32, (self.n_cells, self.cap))
+        self.cell_count = ti.field(i32, self.STRIDE * self.ROWS)
+        self.cell_list = ti.field(i32, (self.STRIDE * self.ROWS, self.SLOTS))
         self.disk_cell = ti.field(i32, n)
         self.disk_slot = ti.field(i32, n)
         nw, nc = max(1, self.features.n_walls), max(1, self.features.n_corners)
@@ -244,6 +291,7 @@ class EventEngine:
         self.corner_p = ti.Vector.field(2, f64, nc)
         # runtime scalars (kernel-visible numbers are fields, never frozen Python values)
         self.par = ti.Struct.field({name: f64 for name in RUNTIME_PARAMETERS}, shape=())
+        self.dims = ti.Struct.field({"n": i32, "ncx": i32, "ncy": i32, "cap": i32, "zeno": i64}, shape=())
         self.seed = ti.field(ti.u64, ())
         self.clock = ti.field(f64, ())
         self.status = ti.field(i32, 4)  # code, disk i, partner, kind
@@ -267,9 +315,12 @@ class EventEngine:
             values.update(half_opening=0.5 * (g.outlet.x1 - g.outlet.x0), outlet_y=g.outlet.y)
         for name in RUNTIME_PARAMETERS:
             getattr(self.par, name)[None] = float(values[name])
+        sizes = dict(n=self.n, ncx=self.ncx, ncy=self.ncy, cap=self.cap, zeno=int(s.zeno_events))
+        for name in RUNTIME_SIZES:
+            getattr(self.dims, name)[None] = sizes[name]
         self.seed[None] = int(s.seed)
-        self.radius.from_numpy(np.asarray(s.radius, dtype=np.float64))
-        self.mass.from_numpy(np.asarray(s.mass, dtype=np.float64))
+        self._put("radius", s.radius, np.float64)
+        self._put("mass", s.mass, np.float64)
         nw = max(1, len(g.walls))
         wp, wn, wu, wb = np.zeros((nw, 2)), np.zeros((nw, 2)), np.zeros((nw, 2)), np.zeros(nw, np.int32)
         for k, w in enumerate(g.walls):
@@ -314,15 +365,14 @@ class EventEngine:
     def set_state(self, s: dict, *, surface: Optional[float] = None) -> None:
         """Restore a state from :meth:`get_state` (or :meth:`load`) and prepare it (``surface``:
         as for :meth:`prepare`)."""
-        n = self.n
-        self.pos.from_numpy(np.ascontiguousarray(s["pos"], dtype=np.float64).reshape(n, 2))
-        self.vel.from_numpy(np.ascontiguousarray(s["vel"], dtype=np.float64).reshape(n, 2))
+        self._put("pos", s["pos"], np.float64)
+        self._put("vel", s["vel"], np.float64)
         self.t_loc.fill(float(s["t"]))
         self.clock[None] = float(s["t"])
-        self.present.from_numpy(np.asarray(s["present"], dtype=np.int32))
-        self.ncoll.from_numpy(np.asarray(s["ncoll"], dtype=np.int64))
-        self.reins_total.from_numpy(np.asarray(s["reins_total"], dtype=np.int64))
-        self.queue.from_numpy(np.asarray(s["queue"], dtype=np.int32))
+        self._put("present", s["present"], np.int32)
+        self._put("ncoll", s["ncoll"], np.int64)
+        self._put("reins_total", s["reins_total"], np.int64)
+        self._put("queue", s["queue"], np.int32)
         self.q_head[None] = int(s["q_head"])
         self.q_len[None] = int(s["q_len"])
         self.rng_counter.from_numpy(np.asarray(s["rng_counter"], dtype=np.int64))
@@ -338,9 +388,9 @@ class EventEngine:
     def get_state(self) -> dict:
         """The exact restart state at a synchronisation (call after :meth:`synchronise`)."""
         return {
-            "pos": self.pos.to_numpy(), "vel": self.vel.to_numpy(), "t": float(self.clock[None]),
-            "present": self.present.to_numpy(), "ncoll": self.ncoll.to_numpy(),
-            "reins_total": self.reins_total.to_numpy(), "queue": self.queue.to_numpy(),
+            "pos": self.disk_array("pos"), "vel": self.disk_array("vel"), "t": float(self.clock[None]),
+            "present": self.disk_array("present"), "ncoll": self.disk_array("ncoll"),
+            "reins_total": self.disk_array("reins_total"), "queue": self.disk_array("queue"),
             "q_head": int(self.q_head[None]), "q_len": int(self.q_len[None]),
             "rng_counter": self.rng_counter.to_numpy(), "counts": self.counts.to_numpy(),
             "dissipated": float(self.dissipated[None]), "max_overlap": float(self.max_overlap[None]),
@@ -416,7 +466,7 @@ class EventEngine:
         code, i, j, kind = (int(x) for x in st)
         disks = [i] + ([j] if kind == ev.PAIR and j >= 0 else [])
         if code == ev.ERR_CELL_OVERFLOW:  # j is the full cell (fail(ERR_CELL_OVERFLOW, disk, cell, 0))
-            where = (f"disk {i} entering cell {j} (column {j % self.ncx}, row {j // self.ncx}), already holding "
+            where = (f"disk {i} entering cell {j} (column {j % self.STRIDE}, row {j // self.STRIDE}), already holding "
                      f"{self.cap} disks: raise run.cell_capacity")
         else:
             where = f"disk {i}, event kind {ev.NAMES.get(kind, kind)}, partner {j}"

@@ -26,9 +26,9 @@ Candidate = ti.types.struct(time=ti.f64, kind=ti.i32, partner=ti.i32, pcount=ti.
 def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families' funcs
     F = e.features
     NW, NC, OUTLET = F.n_walls, F.n_corners, F.outlet
-    N, P, NCX, NCY = e.n, e.P, e.ncx, e.ncy
+    P, STRIDE, CELLS = e.P, e.STRIDE, e.STRIDE * e.ROWS
     SER = e.serial_sync  # synchronisation loops serialized for small N (SERIAL_SYNC_MAX_N)
-    ZENO = int(e.spec.zeno_events)
+    dims = e.dims  # the scene's sizes (runtime): dims.n[None] disks, ...
     pos, vel, radius, present = e.pos, e.vel, e.radius, e.present
     coll_since, reins_since = e.coll_since, e.reins_since
     ev_time, ev_kind, ev_partner, ev_pcount, tree, tree_t = e.ev_time, e.ev_kind, e.ev_partner, e.ev_pcount, e.tree, e.tree_t
@@ -64,8 +64,8 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
             v = velocity_at(i, t)
             R = radius[i]
             c = disk_cell[i]
-            cx = c % NCX
-            cy = c // NCX
+            cx = c % STRIDE
+            cy = c // STRIDE
             cand = crossing.predict(r, v, G, cx, cy, cand)
             # a wall farther than the disk can travel before its cell exit cannot come first
             best = cand.time
@@ -103,7 +103,7 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
                     break
                 if t == clock[None]:
                     zero_run[None] += 1
-                    if zero_run[None] > ZENO:
+                    if zero_run[None] > dims.zeno[None]:
                         fail(ev.ERR_ZENO, i, ev_partner[i], ev_kind[i])
                         break
                 else:
@@ -138,10 +138,10 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
         """One launch: cells rebuilt in disk order and the re-insertion queue retried (serial),
         then, unless that failed, every disk predicted and the calendar rebuilt."""
         ti.loop_config(serialize=True)
-        for c in range(NCX * NCY):
+        for c in range(CELLS):
             cell_count[c] = 0
         ti.loop_config(serialize=True)
-        for i in range(N):
+        for i in range(dims.n[None]):
             if present[i] != 0:
                 cell_insert(i, cell_of(pos[i]))
             else:
@@ -151,13 +151,13 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
             for _ in range(1):
                 exits.retry_queue(t)
         ti.loop_config(serialize=SER)
-        for i in range(N):
+        for i in range(dims.n[None]):
             if status[0] == 0:  # a full cell stops here: _check_status reports it
                 predict(i, t)
         ti.loop_config(serialize=SER)
         for k in range(P):
-            tree[P + k] = k if k < N else -1
-            if k < N:
+            tree[P + k] = k if k < dims.n[None] else -1
+            if k < dims.n[None]:
                 tree_t[P + k] = ev_time[k]
             else:
                 tree_t[P + k] = INF
@@ -186,7 +186,7 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
         (the synchronisation, in one launch)."""
         if ti.static(advance_first):
             ti.loop_config(serialize=SER)
-            for i in range(N):
+            for i in range(dims.n[None]):
                 if present[i] != 0:
                     advance(i, t)
             clock[None] = t
@@ -194,7 +194,7 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
         scan[1] = 0.0
         scan[2] = -INF
         ti.loop_config(serialize=SER)
-        for i in range(N):
+        for i in range(dims.n[None]):
             if present[i] != 0:
                 p = pos[i]
                 v = vel[i]
@@ -224,7 +224,7 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
         for k in ti.static(range(ev.N_COUNTS)):
             counts_out[k] = counts[k]
         ti.loop_config(serialize=SER)
-        for i in range(N):
+        for i in range(dims.n[None]):
             for d in ti.static(range(2)):
                 p_out[i, d] = pos[i][d]
                 v_out[i, d] = vel[i][d]

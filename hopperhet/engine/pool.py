@@ -3,7 +3,8 @@
 Taichi compiles an engine's kernels anew for every :class:`~.engine.EventEngine` instance
 (tens of seconds each), so a process that runs several scenes with the same compile key (a
 sweep, a calibration, a test session) hands each the engine of a finished one, re-bound to
-its spec.  Re-binding loads the spec's constants; the state then comes from ``load`` or
+its spec.  The key holds the scene's features and capacities, not its sizes
+(:meth:`~.engine.EventEngine.compile_key`), so scenes of other openings or disk counts share it.  Re-binding loads the spec's constants; the state then comes from ``load`` or
 ``set_state`` as for a new engine, so results are bitwise those of a fresh engine
 (tests/test_hopper.py compares a rerun on a re-bound engine with the first run).
 """

@@ -18,8 +18,8 @@ from hopperhet.engine.roots import INF
 
 
 def build(e, core) -> SimpleNamespace:
-    NCX, NCY = e.ncx, e.ncy
-    par, disk_cell, counts = e.par, e.disk_cell, e.counts
+    STRIDE = e.STRIDE
+    par, dims, disk_cell, counts = e.par, e.dims, e.disk_cell, e.counts
     cell_insert, cell_remove = core.cell_insert, core.cell_remove
     vec2 = ti.types.vector(2, ti.f64)
 
@@ -30,11 +30,11 @@ def build(e, core) -> SimpleNamespace:
         hi = vec2(INF, INF)
         if cx > 0:
             lo[0] = par.lo_x[None] + cx * par.cell_w[None]
-        if cx < NCX - 1:
+        if cx < dims.ncx[None] - 1:
             hi[0] = par.lo_x[None] + (cx + 1) * par.cell_w[None]
         if cy > 0:
             lo[1] = par.lo_y[None] + cy * par.cell_h[None]
-        if cy < NCY - 1:
+        if cy < dims.ncy[None] - 1:
             hi[1] = par.lo_y[None] + (cy + 1) * par.cell_h[None]
         ce = cell_exit_time(r, v, lo, hi, G)
         if ce[0] < cand.time:
@@ -47,8 +47,8 @@ def build(e, core) -> SimpleNamespace:
     def apply(i, p):
         """Disk i crosses into the neighbouring cell in direction p."""
         c = disk_cell[i]
-        cx = c % NCX
-        cy = c // NCX
+        cx = c % STRIDE
+        cy = c // STRIDE
         if p == 0:
             cx -= 1
         elif p == 1:
@@ -58,7 +58,7 @@ def build(e, core) -> SimpleNamespace:
         else:
             cy += 1
         cell_remove(i)
-        cell_insert(i, cy * NCX + cx)
+        cell_insert(i, cy * STRIDE + cx)
         counts[ev.CELL] += 1
 
     return SimpleNamespace(predict=predict, apply=apply)

@@ -21,10 +21,9 @@ from hopperhet.engine.prediction import line_crossing_time
 
 
 def build(e, core) -> SimpleNamespace:
-    N, NCX = e.n, e.ncx
     TRIES = int(e.spec.insert_tries)
     KEEP = bool(e.spec.keep_exit_velocity)
-    pos, vel, t_loc, radius, present, par, seed = e.pos, e.vel, e.t_loc, e.radius, e.present, e.par, e.seed
+    pos, vel, t_loc, radius, present, par, dims, seed = e.pos, e.vel, e.t_loc, e.radius, e.present, e.par, e.dims, e.seed
     ncoll, reins_total, reins_since, counts, rng_counter = e.ncoll, e.reins_total, e.reins_since, e.counts, e.rng_counter
     cell_count, cell_list = e.cell_count, e.cell_list
     queue, q_head, q_len = e.queue, e.q_head, e.q_len
@@ -49,7 +48,7 @@ def build(e, core) -> SimpleNamespace:
         ok = 0
         R = radius[i]
         x_lo = par.lo_x[None] + R
-        x_span = NCX * par.cell_w[None] - 2.0 * R
+        x_span = dims.ncx[None] * par.cell_w[None] - 2.0 * R
         y = par.surface[None] + par.insert_height[None]
         for _ in range(TRIES):
             if ok == 0:
@@ -80,7 +79,7 @@ def build(e, core) -> SimpleNamespace:
 
     @ti.func
     def enqueue(i):
-        queue[ti.cast((q_head[None] + q_len[None]) % N, ti.i32)] = i
+        queue[ti.cast((q_head[None] + q_len[None]) % dims.n[None], ti.i32)] = i
         q_len[None] += 1
 
     @ti.func
@@ -108,7 +107,7 @@ def build(e, core) -> SimpleNamespace:
         """Serial: every queued disk tried once more, in queue order (the unplaced re-queued)."""
         m = q_len[None]
         for _k in range(m):
-            i = queue[ti.cast(q_head[None] % N, ti.i32)]
+            i = queue[ti.cast(q_head[None] % dims.n[None], ti.i32)]
             q_head[None] += 1
             q_len[None] -= 1
             if try_insert(i, t) == 0:

@@ -21,8 +21,8 @@ from hopperhet.engine.prediction import pair_contact_time
 
 def build(e, core) -> SimpleNamespace:
     INEL = e.features.inelastic
-    NCX, NCY = e.ncx, e.ncy
-    pos, vel, radius, mass, par = e.pos, e.vel, e.radius, e.mass, e.par
+    STRIDE = e.STRIDE
+    pos, vel, radius, mass, par, dims = e.pos, e.vel, e.radius, e.mass, e.par, e.dims
     ncoll, coll_since, ev_pcount = e.ncoll, e.coll_since, e.ev_pcount
     cell_count, cell_list = e.cell_count, e.cell_list
     counts, dissipated, max_overlap = e.counts, e.dissipated, e.max_overlap
@@ -32,13 +32,14 @@ def build(e, core) -> SimpleNamespace:
     @ti.func
     def predict(i, t, r, v, R, cx, cy, cand):
         """``cand`` improved by disk i's earliest contact with a disk of the block around (cx, cy)."""
+        ncx, ncy = dims.ncx[None], dims.ncy[None]
         for dy in ti.static(range(-1, 2)):
             ny = cy + dy
-            if 0 <= ny < NCY:
+            if 0 <= ny < ncy:
                 for dx in ti.static(range(-1, 2)):
                     nx = cx + dx
-                    if 0 <= nx < NCX:
-                        cc = ny * NCX + nx
+                    if 0 <= nx < ncx:
+                        cc = ny * STRIDE + nx
                         for s in range(cell_count[cc]):
                             j = cell_list[cc, s]
                             dr = r - position_at(j, t)
