@@ -15,7 +15,8 @@ pruning tests, in the same loop order), the same roots and collision rules, the 
 (``settle``, ``tree_update`` with its early stop) and the same event loop (stale test through
 ncoll / ev_pcount, counts, deepest overlap, zero-time-run check).  Gravity and inelasticity are
 compile-time switches, as hopperhet's ``Features``; N, P, the grid and the cell capacity are baked
-in per case, as Taichi bakes them.  It is compiled with gcc ``-O3 -march=native -fno-fast-math
+in per case (Taichi reads N, the grid and the cell capacity at run time and bakes only the powers
+of two that hold them, which can only favour C here).  It is compiled with gcc ``-O3 -march=native -fno-fast-math
 -ffp-contract=off`` and keeps the Taichi code's floating-point operation order, so both programs
 can follow the same trajectory bit for bit (Taichi's LLVM code, fast_math=False, has no FMA).
 
