@@ -22,11 +22,13 @@ Cases
    (``EngineSpec(general=True)``: every feature compiled in) on the elastic box without
    gravity and on the inelastic box with gravity, N = 1000.
 4. DynamO's comparison scene: 1000 bidisperse elastic disks at area fraction 0.584 in a box
-   without gravity; collisions (pair + wall) per CPU second.  DynamO does about 1.9e5 there.
+   without gravity; collisions (pair + wall) per CPU second, against DynamO's own rate as
+   measured here (``results/dynamo_reference.json``: the figure, DynamO's commit, the machine,
+   how it was measured and how the scene differs from DynamO's; copied into the record).
 
 Targets (printed as PASS/FAIL notes, never asserted): >= 2.5e6 events/s at N = 1000 on one
 core; N = 1e5 no worse than 1.5x slower per event than N = 1e3; DynamO's scene at least 10x
-DynamO (>= 1.9e6 collisions per CPU second).
+DynamO's measured rate.
 """
 from __future__ import annotations
 
@@ -46,7 +48,12 @@ from benchmarks.common import (COLLISIONS, ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY
 HERE = Path(__file__).resolve().parent
 TARGET_RATE_N1000 = 2.5e6
 TARGET_SCALING = 1.5
-DYNAMO_RATE = 1.9e5
+DYNAMO_REFERENCE = HERE / "results" / "dynamo_reference.json"
+
+
+def dynamo_reference() -> dict:
+    """DynamO's measured rate on its comparison scene, with where it comes from."""
+    return json.loads(DYNAMO_REFERENCE.read_text())
 
 
 # --------------------------------------------------------------------------- child side
@@ -206,8 +213,11 @@ def main(argv=None) -> int:
         notes.append((f"per-event time N = {sizes[-1]:g} / N = {sizes[0]:g} <= 1.5", ratio <= TARGET_SCALING,
                       f"{ratio:.2f}"))
     rd = _rate(res.get("dynamo_scene", {}), "collisions_per_cpu_s")
-    notes.append(("DynamO scene collisions per CPU s >= 10 x 1.9e5", rd >= 10 * DYNAMO_RATE,
-                  f"{rd:.3g} ({rd / DYNAMO_RATE:.1f} x DynamO)"))
+    dynamo = dynamo_reference()
+    record["dynamo_reference"] = dynamo
+    ref = float(dynamo["collisions_per_cpu_s"])
+    notes.append((f"DynamO scene collisions per CPU s >= 10 x DynamO's {ref:.3g} (DynamO {dynamo['dynamo_commit']}, "
+                  f"results/dynamo_reference.json)", rd >= 10 * ref, f"{rd:.3g} ({rd / ref:.1f} x DynamO)"))
     for label in ("elastic_no_gravity", "inelastic_gravity"):
         s, g = res.get(f"{label}_specialised"), res.get(f"{label}_general")
         if s and g and "timed" in s and "timed" in g:
