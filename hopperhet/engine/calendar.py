@@ -1,6 +1,6 @@
 """The event calendar: a tournament tree over every disk's next event time.
 
-tree[P + i] = i and tree_t[P + i] = ev_time[i] are the leaves (P = the next power of two >= N;
+tree[P + i] = i and tree_t[P + i] = ev_time[i] are the leaves (P: the disk capacity, a power of two >= N;
 leaves past N hold -1 at +inf); node k holds the earlier of its children, ties going to the
 lower disk index, so tree[1] is the disk whose event comes next.  Invariant: every node is
 the winner of its two children (restored along one path by ``tree_update`` after a disk's

@@ -2,8 +2,9 @@
 
 Cells are at least the largest diameter wide, so a disk's possible partners are in the 3 x 3
 block of its cell.  Cell c is column c % STRIDE, row c // STRIDE of the dims.ncx x dims.ncy grid
-(STRIDE: the engine's power-of-two column capacity).  cell_list[c, :cell_count[c]] holds cell c's disks (slot order is the
-order of insertion); disk_cell[i] and disk_slot[i] locate disk i (-1: absent).  Invariant:
+(STRIDE: the engine's power-of-two column capacity).  cell_list[c, :cell_count[c]] holds cell
+c's disks (slot order is the order of insertion; at most dims.cap of them); disk_cell[i] and
+disk_slot[i] locate disk i (-1: absent).  Invariant:
 every present disk is listed exactly once, in the cell that holds its centre (kept by the
 cell-crossing event, rebuilt in disk order at each synchronisation).
 """

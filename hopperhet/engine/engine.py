@@ -3,13 +3,13 @@
 The kernels that advance the state are assembled in :mod:`.kernels` from the event families
 of :mod:`.events` (one module each), :mod:`.dynamics`, :mod:`.cells` and :mod:`.calendar`.
 
-State (all f64 unless noted; N disks, C cells):
+State (all f64 unless noted; N disks, C = STRIDE x ROWS cells, all allocated to capacities):
     pos [N, 2], vel [N, 2], t_loc [N]   position and velocity at each disk's local time
     radius [N], mass [N], present [N] i32 (0 while waiting to be re-inserted)
     ncoll [N] i64   velocity-change counter (invalidates partners' predictions)
     ev_time [N], ev_kind [N] i32, ev_partner [N] i32, ev_pcount [N] i64   next event of each disk
-    tree [2P] i32   tournament tree over ev_time (P = next power of two >= N); tree[1] is next
-    cell_count [C] i32, cell_list [C, cap] i32, disk_cell [N] i32, disk_slot [N] i32
+    tree [2P] i32   tournament tree over ev_time (P = next power of two >= N, 1024); tree[1] is next
+    cell_count [C] i32, cell_list [C, SLOTS] i32, disk_cell [N] i32, disk_slot [N] i32
 
 Fields are allocated to capacities, not to the scene's sizes: P disks (MIN_DISK_CAPACITY at
 least), a cell grid of STRIDE columns (a power of two, so cell c is column c % STRIDE and row
