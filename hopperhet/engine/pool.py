@@ -4,9 +4,11 @@ Taichi compiles an engine's kernels anew for every :class:`~.engine.EventEngine`
 (tens of seconds each), so a process that runs several scenes with the same compile key (a
 sweep, a calibration, a test session) hands each the engine of a finished one, re-bound to
 its spec.  The key holds the scene's features and capacities, not its sizes
-(:meth:`~.engine.EventEngine.compile_key`), so scenes of other openings or disk counts share it.  Re-binding loads the spec's constants; the state then comes from ``load`` or
+(:meth:`~.engine.EventEngine.compile_key`), so scenes of other openings or disk counts share
+it.  Re-binding loads the spec's constants and sizes; the state then comes from ``load`` or
 ``set_state`` as for a new engine, so results are bitwise those of a fresh engine
-(tests/test_hopper.py compares a rerun on a re-bound engine with the first run).
+(tests/test_hopper.py compares a rerun on a re-bound engine with the first run;
+tests/test_engine_invariants.py a box run before and after a larger box on the same engine).
 """
 from __future__ import annotations
 

@@ -23,7 +23,8 @@ from hopperhet.engine.prediction import line_crossing_time
 def build(e, core) -> SimpleNamespace:
     TRIES = int(e.spec.insert_tries)
     KEEP = bool(e.spec.keep_exit_velocity)
-    pos, vel, t_loc, radius, present, par, dims, seed = e.pos, e.vel, e.t_loc, e.radius, e.present, e.par, e.dims, e.seed
+    pos, vel, t_loc, radius, present, seed = e.pos, e.vel, e.t_loc, e.radius, e.present, e.seed
+    par, dims = e.par, e.dims
     ncoll, reins_total, reins_since, counts, rng_counter = e.ncoll, e.reins_total, e.reins_since, e.counts, e.rng_counter
     cell_count, cell_list = e.cell_count, e.cell_list
     queue, q_head, q_len = e.queue, e.q_head, e.q_len
