@@ -140,8 +140,7 @@ def _engine(geometry, radius, mass=None, **spec):
     ensure_taichi()
     radius = np.asarray(radius, dtype=np.float64)
     mass = (2.0 * radius) ** 2 if mass is None else np.asarray(mass, dtype=np.float64)
-    _OWNER[0] = None
-    _OWNER[0] = owner = _Case()
+    _OWNER[0] = owner = _Case()  # the previous case's owner goes, so its engine is free
     return engine_for(EngineSpec(geometry=geometry, radius=radius, mass=mass, **spec), owner)
 
 
