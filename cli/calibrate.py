@@ -4,7 +4,9 @@ Runs the model at the starting openings, then (``--refine`` rounds) once per tar
 opening predicted by a Beverloo-form fit v_f = A (D - k d)^(3/2) of every run so far; writes
 OUTDIR/calibration.json (the table, in the form of the shipped ``hopperhet/data/calibration.json``),
 OUTDIR/calibration.png (v_f and the discharge Q against D, with the fit Q = C (D - k d)^(3/2))
-and one run file per run.  Heavy modules are imported inside the function.
+and one run file per run.  ``--extend TABLE`` starts from an earlier table's runs (of the same
+scene), so a calibration can be made in pieces, in several processes or sessions: the new
+table holds them and the new runs.  Heavy modules are imported inside the function.
 
 Lists of numbers are given as one option holding several values separated by commas or
 spaces, or by repeating the option: ``--vf 0.45,1.13,2.05`` = ``--vf "0.45 1.13 2.05"`` =
@@ -38,6 +40,9 @@ def calibrate(
     threads: Optional[int] = typer.Option(None, "--threads", help="CPU threads for the parallel kernels (>= 1)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Where to save the plot (default: OUTDIR/calibration.png)."),
     note: Optional[str] = typer.Option(None, "--note", help="A note stored in the table."),
+    extend: Optional[Path] = typer.Option(None, "--extend", metavar="TABLE",
+                                          help="Start from the runs of this calibration table (made with the same "
+                                               "scene): they join the fits and the new table, and are not run again."),
     quiet: bool = typer.Option(False, "--quiet", help="No line per run."),
 ) -> None:
     """Calibrate the hopper opening D against the flow velocity v_f (and the discharge rate Q)."""
@@ -60,6 +65,18 @@ def calibrate(
             base = base.with_overrides(list(set_))
         if base.scene != "hopper":
             raise ConfigError("scene", base.scene, "hopper")
+        prior = []
+        if extend is not None:
+            import json
+
+            from hopperhet.calibration import points_of_table
+            try:
+                table = json.loads(Path(extend).read_text())
+            except OSError as exc:
+                raise ConfigError("--extend", str(extend), f"a readable calibration table ({exc.strerror})") from None
+            except ValueError as exc:
+                raise ConfigError("--extend", str(extend), f"a JSON calibration table ({exc})") from None
+            prior = points_of_table(table, base)
     except ConfigError as exc:
         err(f"Error: {exc}")
         raise typer.Exit(2) from None
@@ -74,7 +91,7 @@ def calibrate(
         result = run_calibration(targets, starts, output, base=base, total_time=time, discard_time=discard_time,
                                  seeds=seed_list, refine=refine, threads=threads, plot_path=plot, note=note,
                                  progress=None if quiet else typer.echo,
-                                 run_progress=None if quiet else _RunLines())
+                                 run_progress=None if quiet else _RunLines(), prior=prior)
     except ConfigError as exc:
         err(f"Error: {exc}")
         raise typer.Exit(2) from None

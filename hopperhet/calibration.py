@@ -10,7 +10,9 @@ the model and ships the table in ``hopperhet/data/calibration.json``.  This modu
   NumPy only) and uses the same form for v_f(D) to predict the opening for a target v_f
   (:func:`predict_opening`);
 * drives a calibration (:func:`calibrate`: runs at the given openings, then at the
-  predicted opening of each target, refined ``refine`` times), writes the table and plot;
+  predicted opening of each target, refined ``refine`` times), writes the table and plot,
+  optionally on top of an earlier table's runs (:func:`points_of_table`), so that a
+  calibration can be made in pieces;
 * reads the shipped table of a geometry (:func:`load_table`: one file per geometry,
   ``hopperhet/data/calibration*.json``, matched on :data:`GEOMETRY_KEYS`) and interpolates
   it (:func:`opening_for_vf`).
@@ -308,7 +310,8 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
               total_time: float = 150.0, discard_time: float = 50.0, seeds: Sequence[int] = (1,), refine: int = 1,
               threads: int | None = None, runner: Callable | None = None, progress: Callable[[str], None] | None = None,
               plot_path=None, note: str | None = None,
-              run_progress: Callable[[str, object], None] | None = None) -> CalibrationResult:
+              run_progress: Callable[[str, object], None] | None = None,
+              prior: Sequence[CalibrationPoint] = ()) -> CalibrationResult:
     """Run the model at each of ``openings`` (each seed), then ``refine`` rounds of one run
     per target at the opening predicted from every run so far; write ``calibration.json``
     and ``calibration.png`` in ``outdir`` (the plot at ``plot_path`` if given).
@@ -318,7 +321,8 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
     receives one line per run; ``run_progress(label, p)`` the simulation's progress reports
     (:class:`hopperhet.simulation.Progress`) while each run runs, ``label`` naming the run
     ("D = 9.033, seed 2").  A run that clogs is recorded with v_f = Q = 0 and left out
-    of the fits.
+    of the fits.  ``prior`` are points measured before (:func:`points_of_table`): they join
+    the fits, the predictions and the table as if run here, and none is run again.
     """
     from hopperhet.simulation import ClogError
 
@@ -332,7 +336,7 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
     for t in targets:
         if not (isinstance(t, (int, float)) and math.isfinite(t) and t > 0):
             raise ConfigError("--vf", t, "a positive flow velocity")
-    if refine > 0 and len(set(openings)) < 2:
+    if refine > 0 and len(set(openings) | {p.opening for p in prior}) < 2:
         raise ConfigError("--openings", list(openings), "at least two different openings to start from")
     if not 0 <= discard_time < total_time:
         raise ConfigError("--discard", discard_time, f"a time in [0, {total_time:g})")
@@ -344,9 +348,14 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
         report = None if run_progress is None else (lambda p: run_progress(label, p))
         return run_or_reuse(cfg, path, threads=threads, progress=report)
     say = progress or (lambda msg: None)
-    points: list[CalibrationPoint] = []
+    points: list[CalibrationPoint] = list(prior)
 
     def one(opening: float, seed: int) -> CalibrationPoint:
+        for p in prior:  # a run the earlier table already holds is not made again
+            if (p.opening, p.seed, p.total_time, p.discard_time) == (float(opening), int(seed), float(total_time),
+                                                                     float(discard_time)):
+                say(f"D = {p.opening:.4g}, seed {seed}: in the extended table (v_f = {p.v_f:.4g})")
+                return p
         cfg = base.with_overrides([f"hopper.opening={float(opening)!r}", f"run.seed={int(seed)}",
                                    f"run.total_time={float(total_time)!r}",
                                    f"run.discard_time={float(discard_time)!r}"])
@@ -392,10 +401,48 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
         except ValueError:
             final[t] = None
     result = CalibrationResult(points, list(targets), final, fit_q, fit_v)
-    result.table_path = write_table(outdir / "calibration.json", result, base=base, seeds=seeds, note=note)
+    all_seeds = sorted({int(s) for s in seeds} | {p.seed for p in prior})
+    result.table_path = write_table(outdir / "calibration.json", result, base=base, seeds=all_seeds, note=note)
     if flowing:
         result.plot_path = plot_calibration(result, plot_path or outdir / "calibration.png")
     return result
+
+
+#: What a table's ``made_with`` must share with a scene for its runs to join that scene's
+#: calibration (:func:`points_of_table`): the geometry and every other parameter recorded.
+SCENE_KEYS = ("n", *GEOMETRY_KEYS, "mu", "mu_wall", "v_cut", "dt_snap")
+
+
+def _made_with(config: SimulationConfig) -> dict:
+    c = config.collisions
+    return {"n": config.particles.n, **geometry_of(config), "mu": c.mu, "mu_wall": c.mu_wall, "v_cut": c.v_cut,
+            "dt_snap": config.run.dt_snap}
+
+
+def points_of_table(table: dict, base: SimulationConfig, *, name: str = "--extend") -> list[CalibrationPoint]:
+    """The runs recorded in a calibration ``table`` (:func:`write_table`), entries and clogged
+    runs, as points of a calibration of the scene ``base``.
+
+    Raises ConfigError (parameter ``name``) when the table was made with another scene: every
+    :data:`SCENE_KEYS` value of its ``made_with`` must equal ``base``'s, since runs of another
+    N, geometry or collision rule do not measure the same opening law.
+    """
+    made = table.get("made_with")
+    if not isinstance(made, dict) or "entries" not in table:
+        raise ConfigError(name, "the table", "a calibration table written by hopperhet calibrate (entries, made_with)")
+    want = _made_with(base)
+    differ = [f"{k} = {made.get(k)!r} there, {v!r} here" for k, v in want.items() if made.get(k) != v]
+    if differ:
+        raise ConfigError(name, "the table", "a table made with this scene (" + "; ".join(differ) + ")")
+    points = []
+    for e in [*table["entries"], *table.get("clogged", [])]:
+        num = lambda key: math.nan if e.get(key) is None else float(e[key])  # noqa: E731
+        extra = {k: e[k] for k in ("region", "region_source", "steady_onset", "clogged") if k in e}
+        points.append(CalibrationPoint(opening=float(e["opening"]), v_f=num("v_f"), v_f_err=num("v_f_err"),
+                                       seed=int(e["seed"]), total_time=float(e["total_time"]),
+                                       discard_time=float(e["discard_time"]), n=int(e["n"]), Q=num("Q"),
+                                       Q_err=num("Q_err"), extra=extra))
+    return points
 
 
 def run_or_reuse(config: SimulationConfig, path, *, threads: int | None = None, progress=None) -> str:
@@ -455,8 +502,7 @@ def write_table(path, result: CalibrationResult, *, base: SimulationConfig, seed
         "note": note or "",
         "made_with": {"total_time": sorted({p.total_time for p in result.points}),
                       "discard_time": sorted({p.discard_time for p in result.points}), "seeds": [int(s) for s in seeds],
-                      "n": base.particles.n, **geometry_of(base), "mu": base.collisions.mu, "mu_wall": base.collisions.mu_wall,
-                      "v_cut": base.collisions.v_cut, "dt_snap": base.run.dt_snap},
+                      **_made_with(base)},
         "entries": [_clean(p.entry() | {"region": p.extra.get("region"), "region_source": p.extra.get("region_source"),
                                         "steady_onset": p.extra.get("steady_onset")}) for p in flowing],
         "clogged": [_clean(c) for c in clogged],

@@ -180,6 +180,37 @@ def test_calibrate_cli_writes_its_table_and_plot(tmp_path, monkeypatch):
     assert "D = 6, seed 1: t = 30.00 / 30 (100%)" in result.output  # each run's progress, labelled
 
 
+def test_calibrate_extend_adds_runs_to_an_earlier_table_and_refuses_another_scene(tmp_path, monkeypatch):
+    _fake_runner.calls = []
+    monkeypatch.setattr(cal, "run_or_reuse", lambda cfg, path, threads=None, progress=None: _fake_runner(cfg, path))
+    args = ["calibrate", "--vf", "1.13", "--time", "30", "--refine", "0", "--set", "particles.n=200", "--quiet"]
+    first = CliRunner().invoke(app, [*args, "--openings", "6,10", "-o", str(tmp_path / "a")])
+    assert first.exit_code == 0, first.output
+    assert _fake_runner.calls == [6.0, 10.0]
+    table_a = tmp_path / "a" / "calibration.json"
+    second = CliRunner().invoke(app, [*args, "--openings", "10,14", "--seeds", "1,2", "--extend", str(table_a),
+                                      "-o", str(tmp_path / "b")])
+    assert second.exit_code == 0, second.output
+    assert _fake_runner.calls == [6.0, 10.0, 10.0, 14.0, 14.0]  # D = 10 with seed 1 is the first table's run
+    table = json.loads((tmp_path / "b" / "calibration.json").read_text())
+    assert sorted((e["opening"], e["seed"]) for e in table["entries"]) == [(6.0, 1), (10.0, 1), (10.0, 2), (14.0, 1),
+                                                                           (14.0, 2)]
+    assert table["made_with"]["seeds"] == [1, 2]
+    old = {(e["opening"], e["seed"]): e for e in json.loads(table_a.read_text())["entries"]}
+    for e in table["entries"]:  # the earlier runs come through unchanged
+        if (e["opening"], e["seed"]) in old:
+            assert e == old[(e["opening"], e["seed"])]
+    assert table["beverloo_Q"]["k"] == pytest.approx(K, rel=1e-6)  # fitted over all five runs
+    other = CliRunner().invoke(app, [*args[:-3], "--set", "particles.n=300", "--openings", "14", "--extend",
+                                     str(table_a), "-o", str(tmp_path / "c")])
+    assert other.exit_code == 2
+    assert "--extend" in other.output and "n = 200 there, 300 here" in other.output
+    assert not (tmp_path / "c" / "calibration.json").exists()
+    missing = CliRunner().invoke(app, [*args, "--openings", "14", "--extend", str(tmp_path / "none.json"),
+                                       "-o", str(tmp_path / "d")])
+    assert missing.exit_code == 2 and "--extend" in missing.output
+
+
 @pytest.mark.parametrize("args,name", [
     (["--vf", "fast"], "--vf"),
     (["--openings", "8"], "--openings"),  # one opening cannot start a refinement
