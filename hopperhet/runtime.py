@@ -8,6 +8,7 @@ Taichi's start-up lines go to stderr, so the library never writes to stdout.
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import sys
 import warnings
@@ -71,7 +72,8 @@ def ensure_taichi(threads: int | None = None, *, debug: bool = False, keep_exist
     threads = threads or default_threads()
     if _state["threads"] is not None:
         ti.reset()
-    with contextlib.redirect_stdout(sys.stderr):
+    said = io.StringIO()  # ti.init prints "[Taichi] Starting on arch=x64" unconditionally: keep it quiet
+    with contextlib.redirect_stdout(said):
         ti.init(
             arch=ti.cpu,
             default_fp=ti.f64,
@@ -82,6 +84,9 @@ def ensure_taichi(threads: int | None = None, *, debug: bool = False, keep_exist
             debug=debug,
             log_level=os.environ.get("HOPPERHET_TI_LOG_LEVEL", "warn"),
         )
+    rest = [line for line in said.getvalue().splitlines() if not line.startswith("[Taichi] Starting on arch=")]
+    if rest:  # anything else it says goes to stderr, as before
+        print("\n".join(rest), file=sys.stderr)
     _state["threads"] = int(threads)
     return int(threads)
 
