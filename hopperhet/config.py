@@ -185,12 +185,15 @@ class Collisions:
 class Box:
     """Closed rectangle [0, width] x [0, height]; disks placed at ``area_fraction``.
 
-    ``height = 0`` (the default) makes the box just tall enough to hold the disks at
-    ``area_fraction``; a taller box holds them at that fraction in its lower part.
+    ``width = 0`` (the default) makes the box square, sqrt(disk area / area_fraction) wide, so
+    that any number of disks has a box they fit in.  ``height = 0`` (the default) makes the box
+    just tall enough to hold the disks at ``area_fraction``, exactly; a taller box holds them
+    at exactly that fraction in its lower part.  A fraction no lattice can place the disks at in that width is refused (mixed
+    species reach about 0.76, layered ones about 0.85 in a box of a thousand disks).
     Initial velocities are Gaussian with standard deviation ``initial_speed`` per component.
     """
 
-    width: float = 40.0
+    width: float = 0.0
     height: float = 0.0
     area_fraction: float = 0.7
     gravity: float = 1.0
@@ -198,7 +201,7 @@ class Box:
 
     def __post_init__(self):
         _coerce_floats(self)
-        _check_range("box.width", self.width, 0.0, 1e7, lo_open=True)
+        _check_range("box.width", self.width, 0.0, 1e7)
         _check_range("box.height", self.height, 0.0, 1e7)
         _check_range("box.area_fraction", self.area_fraction, 0.0, 0.9, lo_open=True)
         _check_range("box.gravity", self.gravity, 0.0, 1e3)
@@ -315,9 +318,10 @@ class SimulationConfig:
             if self.hopper.width < 2 * self.particles.d_large:
                 raise ConfigError("hopper.width", self.hopper.width,
                                   f"at least twice the largest diameter ({2 * self.particles.d_large:g})")
-        if self.scene == "box" and self.box.width < 2 * self.particles.d_large:
+        if self.scene == "box" and self.box.width != 0.0 and self.box.width < 2 * self.particles.d_large:
             raise ConfigError("box.width", self.box.width,
-                              f"at least twice the largest diameter ({2 * self.particles.d_large:g})")
+                              f"0 (a square box) or at least twice the largest diameter "
+                              f"({2 * self.particles.d_large:g})")
 
     @property
     def gravity(self) -> float:

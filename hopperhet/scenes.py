@@ -7,7 +7,7 @@ the default analysis region.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -15,7 +15,7 @@ from hopperhet import rng
 from hopperhet.config import ConfigError, SimulationConfig
 from hopperhet.engine.engine import EngineSpec
 from hopperhet.geometry import SceneGeometry, box_geometry, funnel_height, hopper_geometry
-from hopperhet.placement import place_disks, species_and_diameters
+from hopperhet.placement import fill_box, place_disks, species_and_diameters
 
 
 @dataclass(frozen=True)
@@ -63,26 +63,29 @@ def _initial_velocities(n: int, speed: float, seed: int) -> np.ndarray:
 
 
 def _box(config: SimulationConfig, diameter: np.ndarray):
+    """The box and its disks at exactly ``box.area_fraction``: the disks fill the box (``height``
+    0) or its lower part of height area / (area_fraction width), on :func:`fill_box`'s lattice
+    (``width`` 0: the square box's width).
+    A lower part thinner than the largest disk (a few disks in a tall box) is one disk tall, so
+    those disks sit in one row at a lower fraction."""
     b = config.box
     area = float(np.sum(np.pi * diameter**2 / 4.0))
-    height = b.height
-    if height == 0.0:
-        height = area / (b.area_fraction * b.width)
-        for _ in range(60):  # lattice rows lose a little room at the edges: grow until they fit
-            try:
-                pos = place_disks(box_geometry(b.width, height), diameter, b.area_fraction, config.run.seed)
-                break
-            except ValueError:
-                height *= 1.02
-        else:
-            raise ConfigError("box.area_fraction", b.area_fraction, "an area fraction the lattice can pack")
-    else:
-        try:
-            pos = place_disks(box_geometry(b.width, height), diameter, b.area_fraction, config.run.seed,
-                              y_max=height)
-        except ValueError as exc:
-            raise ConfigError("box.area_fraction", b.area_fraction,
-                              f"a packing that fits the {b.width:g} x {height:g} box ({exc})") from None
+    if b.width == 0.0:  # square: the width at which the disks fill a box as tall as it is wide
+        b = replace(b, width=math.sqrt(area / b.area_fraction))
+    fill = area / (b.area_fraction * b.width)
+    height = fill if b.height == 0.0 else b.height
+    if fill > height * (1.0 + 1e-12):
+        raise ConfigError("box.height", b.height, f"at least {fill:.6g} (the height that holds {len(diameter)} disks "
+                                                  f"at area fraction {b.area_fraction:g} in a {b.width:g}-wide box), "
+                                                  "or 0 for that height")
+    if b.height > 0.0:
+        fill = min(max(fill, float(np.max(diameter, initial=0.0))), height)
+    try:
+        pos = fill_box(b.width, min(fill, height), diameter, config.run.seed)
+    except ValueError as exc:
+        raise ConfigError("box.area_fraction", b.area_fraction,
+                          f"an area fraction these disks can be placed at in a {b.width:g}-wide box ({exc}); "
+                          "lower it, or change box.width or particles.n") from None
     geometry = box_geometry(b.width, height)
     return geometry, pos, _initial_velocities(len(diameter), b.initial_speed, config.run.seed)
 

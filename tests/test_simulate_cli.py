@@ -117,11 +117,16 @@ def test_bad_value_exits_2_naming_the_parameter(tmp_path, override, parameter):
 
 
 def test_unpackable_area_fraction_in_a_short_box_exits_2(tmp_path):
-    """0.8 is a legal fraction, but 60 disks at 0.8 do not fit in a 10 x 3 box."""
+    """0.8 is a legal fraction, but 60 disks at 0.8 need a 10-wide box 7.19 tall, not 3; and no
+    lattice packs them at 0.8 in the 10 x 7.19 box itself."""
     out = tmp_path / "bad.h5"
     result = simulate("-o", out, *BOX, "--set", "box.area_fraction=0.8", "--set", "box.height=3")
     assert result.exit_code == 2, (result.exit_code, _error(result))
-    assert "box.area_fraction" in _error(result)
+    assert "box.height" in _error(result) and "7.186" in _error(result)
+    assert not out.exists()
+    result = simulate("-o", out, *BOX, "--set", "box.area_fraction=0.8")
+    assert result.exit_code == 2, (result.exit_code, _error(result))
+    assert "box.area_fraction" in _error(result) and "0.9669 diameters apart" in _error(result)
     assert not out.exists()
 
 

@@ -160,8 +160,9 @@ def _budget(size: str) -> float:
 
 # --------------------------------------------------------------------------- the cases
 def jammed(size: str, area_fraction: float) -> Outcome:
-    """A near-jammed inelastic packing under gravity (layered placement above 0.76)."""
-    n, events = (300, 200_000) if size == SHORT else (1000, 10_000_000)
+    """A near-jammed inelastic packing under gravity (layered placement above 0.76), at exactly
+    ``area_fraction`` (1000 disks in a 20-wide box pack up to about 0.86; 300 only to 0.83)."""
+    n, events = (1000, 200_000) if size == SHORT else (1000, 10_000_000)
     sim = _box_sim(f"particles.n={n}", "box.width=20", f"box.area_fraction={area_fraction}", "box.initial_speed=1")
     out = Outcome(f"jammed_phi{area_fraction}", size, n, events)
     return drive(sim.engine, out, budget_s=_budget(size))
@@ -212,13 +213,14 @@ def resting(size: str, pile: str, v_min_wall: float) -> Outcome:
 def settled_pile(size: str) -> Outcome:
     """An inelastic pile settling under gravity, then driven on: a huge event rate per unit time.
 
-    The disks start at rest on the layered lattice at area fraction 0.85, fall the little
-    they can, and are left to settle for a while (the kinetic energy per disk drops to ~0.01);
-    the outcome is the stretch after that.
+    The disks start at rest on the layered lattice at area fraction 0.85 (the short form: 0.80,
+    the most 200 disks in a 16-wide box take with a margin), fall the little they can, and are
+    left to settle for a while (the kinetic energy per disk drops to ~0.01); the outcome is
+    the stretch after that.
     """
-    n, settle, events = (200, 600_000, 300_000) if size == SHORT else (1000, 10_000_000, 20_000_000)
-    sim = _box_sim(f"particles.n={n}", "box.width=12" if n == 200 else "box.width=30", "box.area_fraction=0.85",
-                   "box.initial_speed=0")
+    n, width, phi, settle, events = ((200, 16, 0.80, 600_000, 300_000) if size == SHORT
+                                     else (1000, 30, 0.85, 10_000_000, 20_000_000))
+    sim = _box_sim(f"particles.n={n}", f"box.width={width}", f"box.area_fraction={phi}", "box.initial_speed=0")
     e = sim.engine
     pre = drive(e, Outcome("settle", size, n, settle), budget_s=_budget(size))
     out = drive(e, Outcome("settled_pile", size, n, events), budget_s=_budget(size))
