@@ -28,7 +28,7 @@ MSD(t) - MSD_drift(t) over the analysis' own long-time window.  MSD_drift is an 
 on the drift's share: a disk does not keep its column for ever (it moves along y by
 v_f t and across x by diffusion), so the corrected exponent is a lower estimate.
 
-    python paper_figures/disagreements.py RESULTS.h5 ... -o paper_figures/disagreements.json
+    python paper_figures/disagreements.py RESULTS.h5 ... -o paper_figures/disagreements.json [--with EARLIER.json]
 
 It reads the files only; the record gives per run and per flow velocity (runs within 10%)
 the quantities of 1 and 2, the rms of the drift field in A (also relative to v_f), the
@@ -145,6 +145,19 @@ def measure(results_path: Path) -> dict:
             "exponent_drift_removed": log_slope(t, m - drift)}
 
 
+def with_earlier(rows: list[dict], record: Path | None) -> list[dict]:
+    """The runs of an earlier record (its ``runs``) followed by ``rows``; an earlier run that
+    ``rows`` measures again (the same run file) is replaced.  So a record grows by the new runs
+    without its older run and results files, which may be gone."""
+    if record is None:
+        return rows
+    import json
+
+    new = {r["run"] for r in rows}
+    earlier = [r for r in json.loads(Path(record).read_text())["runs"] if r["run"] not in new]
+    return earlier + rows
+
+
 def by_velocity(rows: list[dict], tolerance: float = 0.10) -> list[dict]:
     """Runs whose v_f agree within ``tolerance`` (relative), with means and standard errors."""
     from hopperhet.figures.common import cluster_by_value
@@ -167,8 +180,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("results", nargs="+", type=Path, help="hopperhet analyze results files (their run files must exist)")
     ap.add_argument("-o", "--output", type=Path, required=True, help="the JSON record")
+    ap.add_argument("--with", dest="earlier", type=Path, default=None, metavar="RECORD",
+                    help="keep the runs of this earlier record (a run measured again here replaces its row)")
     args = ap.parse_args(argv)
-    rows = [measure(p) for p in args.results]
+    rows = with_earlier([measure(p) for p in args.results], args.earlier)
     record = {"description": __doc__.split("\n\n")[0], "runs": rows, "by_velocity": by_velocity(rows)}
     args.output.parent.mkdir(parents=True, exist_ok=True)
     import json

@@ -1,7 +1,7 @@
 """xi* and r_c against the analysis region's width: the larger systems of issue 17, item 4.
 
     python paper_figures/size_scan.py RESULTS.h5 ... -o paper_figures/regime/size_scan_xi.json
-        [--figure paper_figures/regime/size_scan]
+        [--figure paper_figures/regime/size_scan] [--with EARLIER_RECORD.json]
 
 For each results file (``hopperhet analyze``; its run file gives N, the channel width W and the
 opening D) the record holds the region A (width and height), v_f, the corrected estimator's
@@ -113,8 +113,12 @@ def main(argv=None) -> int:
     ap.add_argument("results", nargs="+", type=Path, help="hopperhet analyze results files (their run files must exist)")
     ap.add_argument("-o", "--output", type=Path, required=True, help="the JSON record")
     ap.add_argument("--figure", type=Path, default=None, help="the figure's path without suffix (default: none)")
+    ap.add_argument("--with", dest="earlier", type=Path, default=None, metavar="RECORD",
+                    help="keep the runs of this earlier record (a run measured again here replaces its row)")
     args = ap.parse_args(argv)
-    rows = [measure(p) for p in args.results]
+    from disagreements import with_earlier  # the sibling script (run as python paper_figures/size_scan.py)
+
+    rows = with_earlier([measure(p) for p in args.results], args.earlier)
     record = {"description": "xi* and r_c against the analysis region's width (issue 17, item 4); "
                              "made by python paper_figures/size_scan.py", "at_r": list(AT_R), "runs": rows}
     args.output.write_text(json.dumps(to_jsonable(record), indent=1) + "\n")

@@ -158,3 +158,15 @@ def test_size_scan_record_and_figure_from_the_chains_results(short_chain, tmp_pa
             assert abs(r["r_c"] - r["r_valid_max"]) < 1e-9
     for suffix in (".png", ".pdf", ".data.npz", ".caption.txt"):
         assert (tmp_path / "fig" / f"size_scan{suffix}").is_file()
+    # --with: the earlier record's runs are kept, and a run measured again replaces its row
+    earlier = json.loads(out.read_text())
+    earlier["runs"].append(dict(rows[0], run="/gone/run.h5", results="/gone/results.h5", opening=99.0))
+    (tmp_path / "earlier.json").write_text(json.dumps(earlier))
+    grown = tmp_path / "grown.json"
+    run = subprocess.run([sys.executable, str(REPO / "paper_figures" / "size_scan.py"), results[0], "-o", str(grown),
+                          "--with", str(tmp_path / "earlier.json")], env=ENV, cwd=tempfile.gettempdir(),
+                         capture_output=True, text=True, timeout=CHAIN_TIMEOUT_S)
+    assert run.returncode == 0, run.stderr[-3000:]
+    grown_rows = json.loads(grown.read_text())["runs"]
+    assert len(grown_rows) == len(rows) + 1 and [r["run"] for r in grown_rows].count(rows[0]["run"]) == 1
+    assert grown_rows[-1] == rows[0] and any(r["opening"] == 99.0 for r in grown_rows)
