@@ -25,10 +25,18 @@ Cases
    without gravity; collisions (pair + wall) per CPU second, against DynamO's own rate as
    measured here (``results/dynamo_reference.json``: the figure, DynamO's commit, the machine,
    how it was measured and how the scene differs from DynamO's; copied into the record).
+5. settled_pile: the dense, rattling pile where the slow hopper flow spends most of its
+   events: the box at area fraction 0.8 (exact), N = 1000, gravity, mu = 0.8, at rest at
+   t = 0, settled for 5e7 events (to t of about 2; the pile then collides some 3e7 times per
+   time unit, since it is truly at 0.8 and no longer at the 0.70 the earlier placement gave),
+   then 3e6 events timed; its event mix (``timed.by_kind``) beside it.
+6. ``--hopper-mix RUN.h5`` (any hopper run file, for example a v_f = 0.45 paper run): the
+   event mix over its recorded frames, read from the file's cumulative event counts
+   (``/observables/events``), with the events per time unit.  Nothing is run.
 
 Targets (printed as PASS/FAIL notes, never asserted): >= 2.5e6 events/s at N = 1000 on one
 core; N = 1e5 no worse than 1.5x slower per event than N = 1e3; DynamO's scene at least 10x
-DynamO's measured rate.
+DynamO's measured rate; the settled pile at >= 3.5e6 events/s (issue 16, item 2).
 """
 from __future__ import annotations
 
@@ -48,6 +56,7 @@ from benchmarks.common import (COLLISIONS, ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY
 HERE = Path(__file__).resolve().parent
 TARGET_RATE_N1000 = 2.5e6
 TARGET_SCALING = 1.5
+TARGET_SETTLED_PILE = 3.5e6
 DYNAMO_REFERENCE = HERE / "results" / "dynamo_reference.json"
 
 
@@ -134,6 +143,30 @@ def run_child(case: dict, *, cache: str | None = None, timeout: float = 1800.0, 
     return json.loads(lines[-1])
 
 
+def hopper_event_mix(path) -> dict:
+    """The event mix of a hopper run file over its recorded frames (its cumulative counts by
+    kind at the first and last frame), with the events per time unit."""
+    import numpy as np
+
+    from hopperhet.engine import events as ev
+    from hopperhet.io.runfile import RunFile
+
+    with RunFile.open(path) as run:
+        obs = run.datasets("observables")
+        config = run.config_dict
+    value = next(v for k, v in obs.items() if k.endswith("events/value"))
+    time = next(v for k, v in obs.items() if k.endswith("events/time"))
+    d = np.asarray(value[-1], dtype=np.int64) - np.asarray(value[0], dtype=np.int64)
+    index = {name: k for k, name in ev.NAMES.items()}
+    popped = {name: int(d[index[name]]) for name in POPPED}
+    total = sum(popped.values())
+    span = float(time[-1] - time[0])
+    return {"run": str(path), "hopper": config.get("hopper", {}), "n": config.get("particles", {}).get("n"),
+            "recorded_time": [float(time[0]), float(time[-1])], "popped": total,
+            "events_per_time_unit": total / span if span > 0 else None,
+            "fraction": {k: v / total for k, v in popped.items()} if total else {}}
+
+
 def _rate(r: dict, key: str = "popped_per_s") -> float:
     return r.get("timed", {}).get(key, float("nan"))
 
@@ -144,6 +177,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="1000,10000,100000")
     ap.add_argument("--quick", action="store_true", help="scaling and DynamO only, 5e5 events (a smoke test)")
     ap.add_argument("--out", type=Path, default=HERE / "results" / "engine.json")
+    ap.add_argument("--hopper-mix", type=Path, default=None, metavar="RUN.h5",
+                    help="also record the event mix of this hopper run file (nothing is run for it)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -170,6 +205,18 @@ def main(argv=None) -> int:
                                      if not args.quick else events,
                                      "overrides": ELASTIC_NO_GRAVITY})
     save()
+    if not args.quick:
+        res["settled_pile"] = run_child({"n": 1000, "area_fraction": 0.8, "warmup_time": 10.0,
+                                         "warmup_max_events": 50_000_000, "events": 3_000_000,
+                                         "overrides": [*INELASTIC_GRAVITY, "box.initial_speed=0"]})
+        save()
+    if args.hopper_mix is not None:
+        record["hopper_event_mix"] = hopper_event_mix(args.hopper_mix)
+        mix = record["hopper_event_mix"]
+        print(f"hopper event mix ({args.hopper_mix}, t = {mix['recorded_time'][0]:g}..{mix['recorded_time'][1]:g}): "
+              + ", ".join(f"{k} {v:.1%}" for k, v in mix["fraction"].items())
+              + f"; {mix['events_per_time_unit']:.3g} events per time unit")
+        save()
     if not args.quick:
         for label, base in (("elastic_no_gravity", elastic), ("inelastic_gravity", inelastic)):
             for general in (False, True):
@@ -218,6 +265,9 @@ def main(argv=None) -> int:
     ref = float(dynamo["collisions_per_cpu_s"])
     notes.append((f"DynamO scene collisions per CPU s >= 10 x DynamO's {ref:.3g} (DynamO {dynamo['dynamo_commit']}, "
                   f"results/dynamo_reference.json)", rd >= 10 * ref, f"{rd:.3g} ({rd / ref:.1f} x DynamO)"))
+    if "settled_pile" in res:
+        rp = _rate(res["settled_pile"])
+        notes.append((f"settled pile events/s >= {TARGET_SETTLED_PILE:.2g}", rp >= TARGET_SETTLED_PILE, f"{rp:.3g}"))
     for label in ("elastic_no_gravity", "inelastic_gravity"):
         s, g = res.get(f"{label}_specialised"), res.get(f"{label}_general")
         if s and g and "timed" in s and "timed" in g:
