@@ -14,7 +14,7 @@ the model and ships the table in ``hopperhet/data/calibration.json``.  This modu
   optionally on top of an earlier table's runs (:func:`points_of_table`), so that a
   calibration can be made in pieces;
 * reads the shipped table of a geometry (:func:`load_table`: one file per geometry,
-  ``hopperhet/data/calibration*.json``, matched on :data:`GEOMETRY_KEYS`) and interpolates
+  ``hopperhet/data/calibration*.json``, matched on :data:`MATCH_KEYS`) and interpolates
   it (:func:`opening_for_vf`).
 """
 from __future__ import annotations
@@ -42,6 +42,10 @@ TABLE_FIELDS = ("opening", "v_f", "v_f_err", "seed", "total_time", "discard_time
 #: (Beverloo: the discharge does not depend on the fill height once the pile is a few widths
 #: tall), but a table used at another N says so in a warning.
 GEOMETRY_KEYS = ("width", "funnel_angle", "p_reflect", "insert_height", "keep_exit_velocity")
+#: The collision rule's parameters, which set the flow as much as the geometry does.
+COLLISION_KEYS = ("mu", "mu_wall", "wall_normal_restitution", "v_cut")
+#: What a shipped table is matched on: a scene with other values has no table (refused, not guessed).
+MATCH_KEYS = GEOMETRY_KEYS + COLLISION_KEYS
 
 
 def geometry_of(config: SimulationConfig) -> dict:
@@ -49,6 +53,13 @@ def geometry_of(config: SimulationConfig) -> dict:
     h = config.hopper
     return {"width": h.width, "funnel_angle": h.funnel_angle, "p_reflect": h.p_reflect,
             "insert_height": h.insert_height, "keep_exit_velocity": h.keep_exit_velocity}
+
+
+def flow_parameters_of(config: SimulationConfig) -> dict:
+    """The :data:`MATCH_KEYS` values of ``config``: its geometry and collision rule."""
+    c = config.collisions
+    return {**geometry_of(config), "mu": c.mu, "mu_wall": c.mu_wall,
+            "wall_normal_restitution": c.wall_normal_restitution, "v_cut": c.v_cut}
 
 
 def shipped_tables() -> list[dict]:
@@ -61,11 +72,11 @@ def shipped_tables() -> list[dict]:
 
 def load_table(path=None, config: SimulationConfig | None = None) -> dict:
     """The calibration table: the JSON file ``path``, else the shipped one made for the
-    geometry of ``config`` (:data:`GEOMETRY_KEYS`; the default configuration when None),
-    else an empty table."""
+    geometry and collision rule of ``config`` (:data:`MATCH_KEYS`; the default configuration
+    when None), else an empty table."""
     if path is not None:
         return json.loads(Path(path).read_text())
-    want = geometry_of(config or SimulationConfig())
+    want = flow_parameters_of(config or SimulationConfig())
     for table in shipped_tables():
         made = table.get("made_with", {})
         if all(k in made and made[k] == v for k, v in want.items()):
@@ -91,7 +102,7 @@ def opening_for_vf(vf: float, table: dict | None = None, *, config: SimulationCo
     points = _mean_by_opening(entries)
     if len(points) < 2:
         if "geometry" in table:
-            shipped = "; ".join(", ".join(f"{k} = {t['made_with'].get(k)}" for k in GEOMETRY_KEYS)
+            shipped = "; ".join(", ".join(f"{k} = {t['made_with'].get(k)}" for k in MATCH_KEYS)
                                 for t in shipped_tables())
             raise ConfigError("--vf", vf, "a geometry with a shipped calibration table (" + shipped + "); this one ("
                               + ", ".join(f"{k} = {v}" for k, v in table["geometry"].items())
@@ -410,13 +421,11 @@ def calibrate(targets: Sequence[float], openings: Sequence[float], outdir, *, ba
 
 #: What a table's ``made_with`` must share with a scene for its runs to join that scene's
 #: calibration (:func:`points_of_table`): the geometry and every other parameter recorded.
-SCENE_KEYS = ("n", *GEOMETRY_KEYS, "mu", "mu_wall", "v_cut", "dt_snap")
+SCENE_KEYS = ("n", *MATCH_KEYS, "dt_snap")
 
 
 def _made_with(config: SimulationConfig) -> dict:
-    c = config.collisions
-    return {"n": config.particles.n, **geometry_of(config), "mu": c.mu, "mu_wall": c.mu_wall, "v_cut": c.v_cut,
-            "dt_snap": config.run.dt_snap}
+    return {"n": config.particles.n, **flow_parameters_of(config), "dt_snap": config.run.dt_snap}
 
 
 def points_of_table(table: dict, base: SimulationConfig, *, name: str = "--extend") -> list[CalibrationPoint]:

@@ -107,12 +107,12 @@ def plan_sweep(base: SimulationConfig, outdir, *, vf: Sequence[float] | None = N
             raise ConfigError("--vf", vf, f"a hopper scene (scene = {base.scene!r} has no opening)")
         if any(k in grid for k in _OPENING_KEYS):
             raise ConfigError("--vf", vf, "either --vf or a list of hopper.opening values, not both")
-        from hopperhet.calibration import GEOMETRY_KEYS, opening_for_vf
+        from hopperhet.calibration import MATCH_KEYS, opening_for_vf
 
-        swept = [k for k in grid if k.rsplit(".", 1)[-1] in GEOMETRY_KEYS]
+        swept = [k for k in grid if k.rsplit(".", 1)[-1] in MATCH_KEYS]
         if swept:
             raise ConfigError("--vf", vf, f"either --vf or a sweep of {', '.join(swept)}, not both (the calibration "
-                                          "table is per geometry: sweep hopper.opening instead)")
+                                          "table is per geometry and collision rule: sweep hopper.opening instead)")
         openings = {v: opening_for_vf(v, config=base) for v in vf}
         axes.insert(0, ("vf", vf, lambda v: [f"hopper.opening={openings[v]!r}"]))
     seeds = _distinct("--seeds", list(seeds))

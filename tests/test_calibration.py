@@ -109,6 +109,12 @@ def test_each_shipped_table_is_found_by_its_geometry_and_no_other():
     assert info.value.parameter == "--vf" and "hopper.opening" in str(info.value)
     with pytest.warns(RuntimeWarning, match="N = 1000"):  # the table used at another N says so
         cal.opening_for_vf(1.13, config=SimulationConfig().with_overrides(["particles.n=400"]))
+    for change in ("collisions.mu=0.6", "collisions.mu_wall=0.9", "collisions.wall_normal_restitution=0.9",
+                   "collisions.v_cut=0.01"):  # another collision rule is another flow: no table, not a guess
+        key = change.split(".")[1].split("=")[0]
+        with pytest.raises(ConfigError, match=f"{key} = {change.split('=')[1]}") as info:
+            cal.opening_for_vf(1.13, config=SimulationConfig().with_overrides([change]))
+        assert info.value.parameter == "--vf"
 
 
 def test_sweep_refuses_vf_with_a_swept_geometry(tmp_path):

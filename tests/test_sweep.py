@@ -49,13 +49,15 @@ def stat(path):
 def test_plan_names_and_configs_from_vf_grid_and_seeds(tmp_path, monkeypatch):
     monkeypatch.setattr("hopperhet.calibration.opening_for_vf", lambda vf, config=None: 4.0 + vf)
     base = SimulationConfig().with_overrides(["particles.n=100"])
-    plan = sw.plan_sweep(base, tmp_path, vf=[0.45, 2.05], seeds=[1, 2], grid={"collisions.mu": [0.8, 0.9]})
-    assert [r.name for r in plan.runs] == [f"vf{v}_mu{m}_seed{s}" for v in (0.45, 2.05) for m in (0.8, 0.9)
+    plan = sw.plan_sweep(base, tmp_path, vf=[0.45, 2.05], seeds=[1, 2], grid={"run.dt_snap": [0.05, 0.1]})
+    assert [r.name for r in plan.runs] == [f"vf{v}_dt_snap{m}_seed{s}" for v in (0.45, 2.05) for m in (0.05, 0.1)
                                            for s in (1, 2)]
     run = plan.runs[-1]
-    assert run.config.hopper.opening == 6.05 and run.config.collisions.mu == 0.9 and run.config.run.seed == 2
-    assert run.config.particles.n == 100 and run.output == tmp_path / "vf2.05_mu0.9_seed2.h5"
-    assert run.params == {"vf": 2.05, "mu": 0.9, "seed": 2}
+    assert run.config.hopper.opening == 6.05 and run.config.run.dt_snap == 0.1 and run.config.run.seed == 2
+    assert run.config.particles.n == 100 and run.output == tmp_path / "vf2.05_dt_snap0.1_seed2.h5"
+    assert run.params == {"vf": 2.05, "dt_snap": 0.1, "seed": 2}
+    with pytest.raises(ConfigError, match="collisions.mu"):  # another mu is another flow: the table does not hold
+        sw.plan_sweep(base, tmp_path, vf=[0.45], seeds=[1], grid={"collisions.mu": [0.8, 0.9]})
     assert SimulationConfig.from_toml(run.config_toml) == run.config
     opened = sw.plan_sweep(base, tmp_path, grid={"hopper.opening": [6.0, 8.5]}, seeds=[3])
     assert [r.name for r in opened.runs] == ["D6_seed3", "D8.5_seed3"]
