@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._taichi import ensure_taichi
+from .msd import lag_times
 from .origins import Origins
 from .relaxation import segment_sum
 
@@ -147,12 +148,7 @@ def chi4(q: np.ndarray, origins: Origins, times: np.ndarray, lags: np.ndarray, a
         err = np.sqrt((g - 1) / g * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0))
     n_items = max(origins.n_items, 1)
     censored = 1.0 - known.sum(axis=0) / n_items
-    lag_time = np.full(lags.size, np.nan)
-    f = len(times)
-    for m, lag in enumerate(lags):
-        t0 = origins.t0_frames[origins.t0_frames + lag < f]
-        if t0.size:
-            lag_time[m] = float(np.mean(times[t0 + lag] - times[t0]))
+    lag_time = lag_times(np.asarray(times, dtype=np.float64), origins.t0_frames, lags)
     ok = np.isfinite(chi) & (censored <= c_max)
     peak = int(np.flatnonzero(ok)[np.argmax(chi[ok])]) if ok.any() else -1
     return Chi4(a=float(a), lag=lags, lag_time=lag_time, Q=Q, chi4=chi, chi4_err=err, censored=censored,
