@@ -23,7 +23,7 @@ _OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region
                  "box": "--box", "c_max": "--c-max", "null_samples": "--null-samples", "null_seed": "--null-seed",
                  "null_origin_stride": "--null-origin-stride",
                  "subtract_static": "--subtract-static", "static_cell": "--static-cell",
-                 "region_margin": "--region-margin"}
+                 "region_margin": "--region-margin", "chi4_a": "--chi4-a"}
 
 
 def analyze(
@@ -63,6 +63,8 @@ def analyze(
                                          help="Also report the estimate with the time-averaged tau_R map removed."),
     static_cell: float = typer.Option(2.0, "--static-cell", metavar="D", help="Cell side (d) of that map."),
     stride: int = typer.Option(10, "--stride", help="Time origins every STRIDE frames (>= 1)."),
+    chi4_a: str = typer.Option("0.1,0.45,1", "--chi4-a", metavar="A[,A...]",
+                               help="Probe lengths of the self-overlap and chi_4(t) ('' for none)."),
     origin_end_margin: float = typer.Option(0.0, "--origin-end-margin", metavar="T",
                                             help="No time origin in the last T time units (default 0, the paper's "
                                                  "rule; end-of-record censoring biases tau_R low there)."),
@@ -91,7 +93,8 @@ def analyze(
                          extra=dict(region_source=region_source, region_margin=region_margin, follow=follow,
                                     follow_margin=follow_margin, box=box, c_max=c_max, null_samples=null_samples,
                                     null_seed=null_seed, null_origin_stride=null_origin_stride,
-                                    subtract_static=subtract_static, static_cell=static_cell))
+                                    subtract_static=subtract_static, static_cell=static_cell,
+                                    chi4_a=_lengths(chi4_a, "--chi4-a")))
 
     from hopperhet.analysis import AnalysisError, TrajectoryError, load_trajectory, run_analysis
     from hopperhet.analysis.results import save_results, summary_json, write_summary
@@ -131,6 +134,15 @@ def analyze(
     typer.echo(summary_json(result))
     for line in result.warnings:
         err(f"Warning: {line}", err=True)
+
+
+def _lengths(text: str, option: str) -> tuple[float, ...]:
+    """``A,B,...`` as floats (empty text: none); a bad entry is a BadParameter naming ``option``."""
+    try:
+        return tuple(float(v) for v in text.replace(" ", ",").split(",") if v)
+    except ValueError:
+        raise typer.BadParameter(f"{text!r} is not allowed: expected comma-separated lengths",
+                                 param_hint=f"'{option}'") from None
 
 
 def _unfinished(run: Path, traj) -> str | None:

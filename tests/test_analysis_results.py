@@ -94,6 +94,30 @@ def test_file_follows_the_schema(result, tmp_path):
         assert f["null/xi_null"].shape == (nr,) and f["null/m2_null"].shape == (nr, nl)
         assert f["null/xi_null_samples"].shape == (nk, nr) and nk == settings.null_samples
         assert f["region_profile/v_y"].shape == f["region_profile/temperature"].shape
+        na, nlag = len(settings.chi4_a), f["msd/lag_time"].shape[0]
+        assert list(f["chi4/a"]) == [0.1, 0.45, 1.0] and list(f["chi4/lag_time"]) == list(f["msd/lag_time"])
+        for key in ("Q", "chi4", "chi4_err"):
+            assert f[f"chi4/{key}"].shape == (na, nlag), key
+        assert f["chi4/censored"].shape == (nlag,) and f["chi4/t_star"].shape == (na,)
+        assert f["chi4"].attrs["c_max"] == settings.c_max
+
+
+def test_chi4_of_each_probe_length(result):
+    """Q(t) starts near 1 at the first lag for the largest a (no disk has moved that far yet), and falls later for a
+    larger a; chi_4's peak, where one is found, lies on the lag grid where c <= c_max."""
+    c = result.chi4
+    q = np.asarray(c["Q"])
+    assert np.all((q >= 0) & (q <= 1) | np.isnan(q))
+    assert q[-1, 0] > 0.9 and np.all(q[:, 0] >= np.nanmin(q, axis=1))
+    half = [np.argmax(row < 0.5) if np.any(row < 0.5) else len(row) for row in q]
+    assert half == sorted(half)  # a larger probe length takes longer to decay
+    for k in range(len(c["a"])):
+        if np.isfinite(c["t_star"][k]):
+            m = int(np.flatnonzero(c["lag_time"] == c["t_star"][k])[0])
+            assert c["censored"][m] <= c["c_max"] and c["chi4_star"][k] == c["chi4"][k, m]
+    none = run_analysis(planted_domains(side=12, domain=4, n_frames=100, seed=7),
+                        AnalysisSettings(stride=10, r_grid=(0.05, 0.5, 0.05), chi4_a=()))
+    assert none.chi4 is None
 
 
 def test_xi_peak_interior_flags_a_maximum_at_the_grid_end(result):

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import coarse, flow, msd as msd_mod, null, relaxation, static
+from . import chi4 as chi4_mod, coarse, flow, msd as msd_mod, null, relaxation, static
 from .fits import fit_power_law
 from .origins import Origins, build_origins, origin_frames
 from .region import (Profile, RegionTolerances, channel_profile, check_region, column_deviation, in_region,
@@ -29,7 +29,8 @@ from .uncertainty import block_of_origin, jackknife
 Progress = Callable[[str, float], None]
 
 # share of the total run time per stage, for the progress fraction
-_STAGES = (("flow", 0.04), ("relaxation", 0.1), ("coarse", 0.4), ("null", 0.3), ("msd", 0.14), ("maps", 0.02))
+_STAGES = (("flow", 0.04), ("relaxation", 0.1), ("coarse", 0.4), ("null", 0.28), ("msd", 0.12), ("chi4", 0.04),
+           ("maps", 0.02))
 
 
 class _Reporter:
@@ -256,6 +257,9 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
     mob = _mobility(traj, prep, settings, main["r_c"])
     tau_c_items = mob.pop("tau_c_items")
 
+    report.stage("chi4")
+    chi4 = _chi4(traj, prep, settings) if settings.chi4_a else None
+
     report.stage("maps")
     mid = origins.n_t0 // 2
     lo, hi = int(origins.offsets[mid]), int(origins.offsets[mid + 1])
@@ -276,7 +280,7 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
         settings=_settings_dict(settings, prep, l_values, velocity_used),
         input_path=traj.source, input_sha256=input_sha256, hopperhet_version=__version__,
         map_disk=origins.disk[lo:hi].astype(np.int64), map_tau_c=tau_c_items[lo:hi].copy(),
-        region_profile=prep.profile, region_checks=prep.checks, static_removed=static_removed,
+        region_profile=prep.profile, region_checks=prep.checks, static_removed=static_removed, chi4=chi4,
         warnings=tuple(warnings), **main, **mob,
     )
     report.finish()
@@ -360,9 +364,7 @@ def _mobility(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, r_c:
     _, l_y = region_side_lengths(prep.region)
     t_cross = l_y / v_f_mean if v_f_mean > 0 else math.inf
     groups = _group_bits(tau_c, t_cross, settings)
-    longest = int((origins.end - origins.frame).max())
-    max_lag = max(1, longest if settings.msd_max_lag is None else min(longest, settings.msd_max_lag))
-    lags = msd_mod.lag_frames(max_lag, settings.msd_points_per_decade)
+    lags = _lag_grid(origins, settings)
     cumulative = flow.segment_cumsum(prep.steps, prep.followed)
     msd_values, msd_counts = msd_mod.group_msd(cumulative, origins, groups, lags)
     del cumulative
@@ -381,6 +383,28 @@ def _mobility(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, r_c:
         t_cross=t_cross, exponent_short=fit_s.exponent, exponent_long=fit_l.exponent,
         window_short=fit_s.window, window_long=fit_l.window, v_f_mean=v_f_mean,
         censored_fraction_at_r_c=censored_at_rc)
+
+
+def _lag_grid(origins: Origins, settings: AnalysisSettings) -> np.ndarray:
+    """The MSD's (and chi_4's) quasi-logarithmic lags in frames, up to the longest followed segment."""
+    longest = int((origins.end - origins.frame).max())
+    max_lag = max(1, longest if settings.msd_max_lag is None else min(longest, settings.msd_max_lag))
+    return msd_mod.lag_frames(max_lag, settings.msd_points_per_decade)
+
+
+def _chi4(traj: Trajectory, prep: Prepared, settings: AnalysisSettings) -> dict:
+    """Q(t) and chi_4(t) at each probe length of ``settings.chi4_a`` (AnalysisResult.chi4)."""
+    origins = prep.origins
+    lags = _lag_grid(origins, settings)
+    rows = []
+    for a in settings.chi4_a:
+        q = chi4_mod.self_overlap(prep.steps, origins, a, lags)
+        rows.append(chi4_mod.chi4(q, origins, traj.times, lags, a, c_max=settings.c_max, n_blocks=settings.n_blocks))
+    stack = lambda name: np.array([getattr(c, name) for c in rows], dtype=np.float64)  # noqa: E731
+    return {"a": np.asarray(settings.chi4_a, dtype=np.float64), "lag": lags.astype(np.int64),
+            "lag_time": rows[0].lag_time, "censored": rows[0].censored, "Q": stack("Q"), "chi4": stack("chi4"),
+            "chi4_err": stack("chi4_err"), "t_star": stack("t_star"), "chi4_star": stack("chi4_star"),
+            "c_max": float(settings.c_max)}
 
 
 def _group_bits(tau_c: np.ndarray, t_cross: float, settings: AnalysisSettings) -> np.ndarray:

@@ -26,6 +26,8 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
     /msd/lag_time [nlag], /msd/<g> and /msd/count_<g> [nlag] for g in all, slow, fast,
         hh_slow, hh_fast; attrs t_cross, exponent_short, exponent_long, window_short [2],
         window_long [2]
+    /chi4 (unless no probe length was asked): a [na], lag [nlag] (frames), lag_time [nlag],
+        censored [nlag], Q, chi4, chi4_err [na, nlag], t_star, chi4_star [na]; attr c_max
 
 The summary is also written as JSON (non-finite numbers as null).
 """
@@ -129,6 +131,7 @@ class AnalysisResult:
     region_profile: dict[str, Any] = field(default_factory=dict)
     region_checks: dict[str, Any] = field(default_factory=dict)
     static_removed: dict[str, Any] | None = None
+    chi4: dict[str, Any] | None = None
     warnings: tuple[str, ...] = ()
 
     @property
@@ -197,6 +200,8 @@ def _results_tree(result: AnalysisResult) -> tuple[dict[str, Any], dict[str, dic
     _dict_to_tree("region_profile", result.region_profile, datasets, attrs)
     if result.static_removed is not None:
         _dict_to_tree("static_removed", result.static_removed, datasets, attrs)
+    if result.chi4 is not None:
+        _dict_to_tree("chi4", result.chi4, datasets, attrs)
     datasets.update({"hist/edges": result.hist_edges, "hist/density": result.hist_density,
                      "maps/positions": result.map_positions, "maps/diameter": result.map_diameter,
                      "maps/tau": result.map_tau, "maps/tau_cg": result.map_tau_cg, "maps/l": result.map_l,
@@ -302,4 +307,5 @@ def load_results(path: str | os.PathLike) -> AnalysisResult:
         region_checks=json.loads(_str(root.get("region_checks_json", "{}"))),
         warnings=tuple(json.loads(_str(root.get("warnings_json", "[]")))),
         static_removed=_dict_from_tree("static_removed", datasets, attrs) if "static_removed" in attrs else None,
+        chi4=_dict_from_tree("chi4", datasets, attrs) if "chi4" in attrs else None,
     )

@@ -150,6 +150,9 @@ class AnalysisSettings:
     * ``fit_short``, ``fit_long`` (t_lo, t_hi) or None: power-law fit windows in time units;
       None = (first lag, 10 x first lag) and (0.1 t_cross, 0.5 t_cross).
     * ``chunk_items``: coarse-graining work items per kernel launch (memory bound only).
+    * ``chi4_a``: probe lengths a of the self-overlap Q(t) and its four-point susceptibility
+      chi_4(t) (:mod:`hopperhet.analysis.chi4`), on the MSD's lag grid; default 0.1, 0.45 (the
+      paper's r_c at v_f = 0.45) and 1.0, the paper's Fig. 1 lengths; empty: none.
     """
 
     r_grid: Grid = (0.05, 1.5, 0.05)
@@ -184,6 +187,7 @@ class AnalysisSettings:
     fit_short: tuple[float, float] | None = None
     fit_long: tuple[float, float] | None = None
     chunk_items: int = 4096
+    chi4_a: tuple[float, ...] = (0.1, 0.45, 1.0)
 
     def __post_init__(self):
         set_ = lambda n, v: object.__setattr__(self, n, v)  # noqa: E731
@@ -245,6 +249,13 @@ class AnalysisSettings:
         set_("fit_short", _check_pair("fit_short", self.fit_short, 0.0))
         set_("fit_long", _check_pair("fit_long", self.fit_long, 0.0))
         _int("chunk_items", self.chunk_items, 1, 10**8)
+        try:
+            chi4_a = tuple(float(v) for v in self.chi4_a)
+        except (TypeError, ValueError):
+            raise SettingsError("chi4_a", self.chi4_a, "a list of positive lengths") from None
+        if any(not (math.isfinite(v) and v > 0.0) for v in chi4_a) or len(set(chi4_a)) != len(chi4_a):
+            raise SettingsError("chi4_a", self.chi4_a, "a list of distinct, finite lengths > 0 (or empty)")
+        set_("chi4_a", chi4_a)
 
     # -- values ----------------------------------------------------------------------------
     def r_values(self) -> np.ndarray:
@@ -282,7 +293,8 @@ class AnalysisSettings:
         for key in data:
             if key not in known:
                 raise SettingsError(key, data[key], f"a known setting: {', '.join(sorted(known))}")
-        for key in ("r_grid", "l_grid", "region", "follow_region", "slow_band", "fast_band", "map_l", "fit_short", "fit_long"):
+        for key in ("r_grid", "l_grid", "region", "follow_region", "slow_band", "fast_band", "map_l", "fit_short", "fit_long",
+                    "chi4_a"):
             if data.get(key) is not None:
                 data[key] = tuple(data[key])
         return cls(**data)
