@@ -119,14 +119,14 @@ def test_each_figure_writes_png_pdf_data_and_caption(name, results, tmp_path):
         text = assert_figure_files(tmp_path, stem)
         if name != "fig3":  # fig3 draws the middle v_f only; the run file is one of the slowest
             assert "seed 7" in text and "total time 30" in text  # read from the run file's config_toml
-        assert ("3 v_f groups" if name in ("fig4", "fig5", "scaling") else "1 v_f group") in text
+        assert ("3 v_f groups" if name in ("fig4", "fig5", "scaling", "chi4") else "1 v_f group") in text
 
 
 @LAYOUT_IS_AN_ERROR
 def test_a_single_run_still_makes_every_figure_and_says_what_is_missing(results, tmp_path, capsys):
     seen = []
     written = make_figures(results[2:3], tmp_path, progress=lambda n, f: seen.append((n, f)))
-    assert list(written) == list(FIGURES) and seen[-1] == ("scaling", 1.0)
+    assert list(written) == list(FIGURES) and seen[-1] == (list(FIGURES)[-1], 1.0)
     for name in FIGURES:
         for stem in OUTPUT_STEMS[name]:
             assert_figure_files(tmp_path, stem)

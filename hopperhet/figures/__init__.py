@@ -13,6 +13,7 @@ drawn, what is missing, the runs' scene, seeds, run length and v_f, the versions
 ``fig4``   xi(r) for each v_f, inset r_c against v_f
 ``fig5``   MSD: fits at the fastest / slowest v_f; all, fast, slow disks with P(tau_R^c)
 ``scaling`` <tau_R^c> v_f against v_f
+``chi4``   chi_4(t) of the self-overlap per probe length a (not in the paper)
 =========  ==========================================================================
 
 The movie (:func:`hopperhet.figures.movie.make_movie`) needs a run file as well and is not
@@ -25,6 +26,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from ..analysis.results import AnalysisResult
+from .chi4 import make_chi4
 from .common import FIGURE_SUFFIXES, VF_TOLERANCE, VfGroup, figure_paths, group_by_vf
 from .correlation import make_fig4
 from .distributions import make_fig3
@@ -43,12 +45,13 @@ FIGURES: dict[str, FigureFunction] = {
     "fig4": make_fig4,
     "fig5": make_fig5,
     "scaling": make_scaling,
+    "chi4": make_chi4,
 }
 
 #: Figure name -> the stems of the files it writes (each with :data:`FIGURE_SUFFIXES`).
 OUTPUT_STEMS: dict[str, tuple[str, ...]] = {
     "fig1": ("fig1", "fig1_colour"), "fig2": ("fig2",), "fig3": ("fig3",), "fig4": ("fig4",), "fig5": ("fig5",),
-    "scaling": ("scaling",),
+    "scaling": ("scaling",), "chi4": ("chi4",),
 }
 
 
