@@ -41,9 +41,11 @@ def _direct(steps, origins, a, lags):
 def test_overlap_and_chi4_match_the_direct_computation(taichi_runtime):
     steps, origins = _record()
     lags = np.array([1, 2, 5, 9, 20, 40, 80])
-    q = self_overlap(steps, origins, 0.5, lags)
+    both = self_overlap(steps, origins, [0.5, 0.2], lags)  # one walk, two probe lengths
+    q = both[:, 0]
     q_ref, Q_ref, chi_ref = _direct(steps, origins, 0.5, lags)
     np.testing.assert_array_equal(q, q_ref)
+    np.testing.assert_array_equal(both[:, 1], _direct(steps, origins, 0.2, lags)[0])
     res = chi4(q, origins, np.arange(steps.shape[1], dtype=float) * 0.1, lags, 0.5)
     np.testing.assert_allclose(res.Q, Q_ref, rtol=1e-12)
     np.testing.assert_allclose(res.chi4, chi_ref, rtol=1e-12)
@@ -56,14 +58,15 @@ def test_overlap_and_chi4_match_the_direct_computation(taichi_runtime):
 def test_chi4_lies_between_independent_and_collective_relaxation(taichi_runtime):
     lags = np.array([20, 40, 80, 120])
     alone, together = (_record(n=60, f=400, seed=3, together=t) for t in (False, True))
-    r_alone = chi4(self_overlap(alone[0], alone[1], 0.6, lags), alone[1], np.arange(400.0), lags, 0.6)
-    r_together = chi4(self_overlap(together[0], together[1], 0.6, lags), together[1], np.arange(400.0), lags, 0.6)
+    r_alone = chi4(self_overlap(alone[0], alone[1], 0.6, lags)[:, 0], alone[1], np.arange(400.0), lags, 0.6)
+    r_together = chi4(self_overlap(together[0], together[1], 0.6, lags)[:, 0], together[1], np.arange(400.0), lags,
+                      0.6)
     mid = (r_alone.Q > 0.05) & (r_alone.Q < 0.95) & (r_together.Q > 0.05) & (r_together.Q < 0.95)
     assert mid.sum() >= 2  # lags where the overlap has decayed part-way in both records
     binomial = r_alone.Q * (1.0 - r_alone.Q)
     assert np.all((np.abs(r_alone.chi4 - binomial) < 4 * r_alone.chi4_err + 0.05 * binomial)[mid])
     # moving together, each origin's overlap is all 0 or all 1 among its known disks: chi_4 ~ n Q (1 - Q)
-    q = self_overlap(together[0], together[1], 0.6, lags)
+    q = self_overlap(together[0], together[1], 0.6, lags)[:, 0]
     known = np.array([[(q[a:b, m] >= 0).sum() for m in range(len(lags))]
                       for a, b in zip(together[1].offsets[:-1], together[1].offsets[1:])])
     n_known = known.sum(axis=0) / (known > 0).sum(axis=0)  # mean known disks over origins with any
@@ -78,4 +81,4 @@ def test_overlap_refuses_bad_input(taichi_runtime):
     with pytest.raises(ValueError, match="lags"):
         self_overlap(steps, origins, 0.5, np.array([3, 2]))
     with pytest.raises(ValueError, match="a = "):
-        self_overlap(steps, origins, 0.0, np.array([1, 2]))
+        self_overlap(steps, origins, [0.5, 0.0], np.array([1, 2]))

@@ -49,8 +49,9 @@ def _kernel():
     @ti.kernel
     def walk_overlap(steps: nd(dtype=ti.f64, ndim=3), frame: nd(dtype=ti.i32, ndim=1),
                      disk: nd(dtype=ti.i32, ndim=1), end: nd(dtype=ti.i32, ndim=1),
-                     lags: nd(dtype=ti.i32, ndim=1), a2: ti.f64, q: nd(dtype=ti.i8, ndim=2)):
+                     lags: nd(dtype=ti.i32, ndim=1), a2: nd(dtype=ti.f64, ndim=1), q: nd(dtype=ti.i8, ndim=3)):
         nlag = lags.shape[0]
+        na = a2.shape[0]
         for k in range(frame.shape[0]):
             f0 = frame[k]
             i = disk[k]
@@ -61,20 +62,24 @@ def _kernel():
             for m in range(nlag):
                 target = f0 + lags[m]
                 if target > e:
-                    q[k, m] = ti.cast(UNKNOWN, ti.i8)
+                    for b in range(na):
+                        q[k, b, m] = ti.cast(UNKNOWN, ti.i8)
                 else:
                     while f < target:
                         f += 1
                         rx += steps[i, f, 0]
                         ry += steps[i, f, 1]
-                    q[k, m] = ti.cast(ti.select(rx * rx + ry * ry < a2, 1, 0), ti.i8)
+                    d2 = rx * rx + ry * ry
+                    for b in range(na):
+                        q[k, b, m] = ti.cast(ti.select(d2 < a2[b], 1, 0), ti.i8)
 
     return walk_overlap
 
 
-def self_overlap(steps: np.ndarray, origins: Origins, a: float, lags: np.ndarray) -> np.ndarray:
-    """q [n_items, nlag] i8: 1 where item k's disk is within ``a`` of its t0 position ``lags[m]``
-    frames later, 0 where it is not, :data:`UNKNOWN` past its segment end.
+def self_overlap(steps: np.ndarray, origins: Origins, a, lags: np.ndarray) -> np.ndarray:
+    """q [n_items, na, nlag] i8 for the probe lengths ``a`` [na] (a number: na = 1): 1 where item
+    k's disk is within a of its t0 position ``lags[m]`` frames later, 0 where it is not,
+    :data:`UNKNOWN` past its segment end.  One walk per item serves every a.
 
     ``steps`` [N, F, 2] flow-subtracted steps (disk-major, as for :func:`first_passage_times`);
     ``lags`` [nlag] strictly increasing positive frame counts.
@@ -82,14 +87,16 @@ def self_overlap(steps: np.ndarray, origins: Origins, a: float, lags: np.ndarray
     lags = np.ascontiguousarray(lags, dtype=np.int32)
     if lags.ndim != 1 or lags.size == 0 or np.any(lags <= 0) or np.any(np.diff(lags) <= 0):
         raise ValueError("lags must be a non-empty, strictly increasing grid of positive frame counts")
-    if not (np.isfinite(a) and a > 0):
-        raise ValueError(f"a = {a!r}: expected a positive probe length")
-    q = np.full((origins.n_items, lags.size), UNKNOWN, dtype=np.int8)
+    a = np.atleast_1d(np.asarray(a, dtype=np.float64))
+    if a.ndim != 1 or a.size == 0 or not np.all(np.isfinite(a) & (a > 0)):
+        raise ValueError(f"a = {a.tolist()!r}: expected positive probe lengths")
+    q = np.full((origins.n_items, a.size, lags.size), UNKNOWN, dtype=np.int8)
     if origins.n_items == 0:
         return q
     if steps.size >= 2**31 or q.size >= 2**31:
         raise ValueError("arrays beyond 2^31 elements are not supported by the kernels; use fewer frames")
-    _kernel()(np.ascontiguousarray(steps), origins.frame, origins.disk, origins.end, lags, float(a) ** 2, q)
+    _kernel()(np.ascontiguousarray(steps), origins.frame, origins.disk, origins.end, lags,
+              np.ascontiguousarray(a * a), q)
     return q
 
 
@@ -127,11 +134,12 @@ def _chi4_of(known: np.ndarray, ones: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 def chi4(q: np.ndarray, origins: Origins, times: np.ndarray, lags: np.ndarray, a: float, *,
          c_max: float = 0.5, n_blocks: int = 10) -> Chi4:
-    """Q(t) and chi_4(t) from the overlaps ``q`` of :func:`self_overlap` (module docstring),
-    with a jackknife error over ``n_blocks`` blocks of consecutive origins."""
+    """Q(t) and chi_4(t) at one probe length from its overlaps ``q`` [n_items, nlag] (a slice
+    ``[:, b, :]`` of :func:`self_overlap`'s; module docstring), with a jackknife error over
+    ``n_blocks`` blocks of consecutive origins."""
     lags = np.asarray(lags, dtype=np.int64)
-    known = segment_sum((q >= 0).astype(np.int64), origins.offsets).astype(np.float64)  # [n_o, nlag]
-    ones = segment_sum((q == 1).astype(np.int64), origins.offsets).astype(np.float64)
+    known = segment_sum(q >= 0, origins.offsets, np.int64).astype(np.float64)  # [n_o, nlag]
+    ones = segment_sum(q == 1, origins.offsets, np.int64).astype(np.float64)
     n_o = origins.n_t0
     Q, chi = _chi4_of(known, ones)
     blocks = np.array_split(np.arange(n_o), max(min(n_blocks, n_o), 1))

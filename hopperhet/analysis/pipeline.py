@@ -396,10 +396,9 @@ def _chi4(traj: Trajectory, prep: Prepared, settings: AnalysisSettings) -> dict:
     """Q(t) and chi_4(t) at each probe length of ``settings.chi4_a`` (AnalysisResult.chi4)."""
     origins = prep.origins
     lags = _lag_grid(origins, settings)
-    rows = []
-    for a in settings.chi4_a:
-        q = chi4_mod.self_overlap(prep.steps, origins, a, lags)
-        rows.append(chi4_mod.chi4(q, origins, traj.times, lags, a, c_max=settings.c_max, n_blocks=settings.n_blocks))
+    q = chi4_mod.self_overlap(prep.steps, origins, settings.chi4_a, lags)
+    rows = [chi4_mod.chi4(q[:, b], origins, traj.times, lags, a, c_max=settings.c_max, n_blocks=settings.n_blocks)
+            for b, a in enumerate(settings.chi4_a)]
     stack = lambda name: np.array([getattr(c, name) for c in rows], dtype=np.float64)  # noqa: E731
     return {"a": np.asarray(settings.chi4_a, dtype=np.float64), "lag": lags.astype(np.int64),
             "lag_time": rows[0].lag_time, "censored": rows[0].censored, "Q": stack("Q"), "chi4": stack("chi4"),

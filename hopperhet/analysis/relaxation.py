@@ -82,13 +82,14 @@ def first_passage_times(times: np.ndarray, steps: np.ndarray, origins: Origins,
     return tau, ncross
 
 
-def segment_sum(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Sums of ``values[offsets[k]:offsets[k+1]]`` along axis 0, for every k (0 for empty segments)."""
+def segment_sum(values: np.ndarray, offsets: np.ndarray, dtype=None) -> np.ndarray:
+    """Sums of ``values[offsets[k]:offsets[k+1]]`` along axis 0, for every k (0 for empty segments),
+    accumulated in ``dtype`` (default: the values' own), without converting ``values`` whole."""
     n_seg = len(offsets) - 1
-    out = np.zeros((n_seg,) + values.shape[1:], dtype=values.dtype)
+    out = np.zeros((n_seg,) + values.shape[1:], dtype=dtype or values.dtype)
     nonempty = np.nonzero(offsets[1:] > offsets[:-1])[0]
     if nonempty.size:
-        out[nonempty] = np.add.reduceat(values, offsets[nonempty], axis=0)
+        out[nonempty] = np.add.reduceat(values, offsets[nonempty], axis=0, dtype=out.dtype)
     return out
 
 
