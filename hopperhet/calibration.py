@@ -464,7 +464,7 @@ def run_or_reuse(config: SimulationConfig, path, *, threads: int | None = None, 
     path = Path(path)
     if path.exists():
         try:
-            same = read_config(path) == config
+            same = read_config(path).same_run(config)
         except Exception:  # noqa: BLE001 - an unreadable file is replaced
             same = False
         if same:

@@ -331,6 +331,24 @@ class SimulationConfig:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def run_identity(self) -> dict[str, Any]:
+        """Every parameter the run reads, as flat ``section.key`` entries: the section of the
+        scene not run (``box`` for a hopper, ``hopper`` for a box) left out, so that a changed
+        default there does not make a finished run another run."""
+        unused = {"hopper": "box", "box": "hopper"}.get(self.scene)
+        out: dict[str, Any] = {}
+        for section, values in self.to_dict().items():
+            if isinstance(values, dict):
+                if section != unused:
+                    out.update({f"{section}.{k}": v for k, v in values.items()})
+            else:
+                out[section] = values
+        return out
+
+    def same_run(self, other: "SimulationConfig") -> bool:
+        """True when ``other`` runs exactly what this configuration runs (:meth:`run_identity`)."""
+        return isinstance(other, SimulationConfig) and self.run_identity() == other.run_identity()
+
     def to_toml(self) -> str:
         """The configuration as TOML text (all sections, so a file is self-contained)."""
         out = [f'scene = "{self.scene}"']

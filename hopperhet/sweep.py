@@ -190,7 +190,8 @@ def is_finished(run: PlannedRun) -> bool:
     """
     from hopperhet.simulation import finished_config
 
-    return finished_config(run.output) == run.config  # None for a missing or unfinished file
+    stored = finished_config(run.output)  # None for a missing or unfinished file
+    return stored is not None and stored.same_run(run.config)
 
 
 def plan_record(plan: SweepPlan, statuses: Mapping[str, RunStatus] | None = None, backend: str | None = None) -> dict:
@@ -350,7 +351,7 @@ def _action(config: SimulationConfig, path: Path) -> tuple[str, float | None]:
         return "rerun", None
     if k is None:
         return "rerun", None
-    if stored == config:
+    if stored.same_run(config):
         return ("skipped" if k >= stored.run.n_sync else "resumed"), None
     differ = _differences(stored, config)
     if differ == ["run.total_time"] and stored.run.total_time < config.run.total_time:
@@ -371,8 +372,8 @@ def _flat(config: SimulationConfig) -> dict:
 
 
 def _differences(a: SimulationConfig, b: SimulationConfig) -> list[str]:
-    fa, fb = _flat(a), _flat(b)
-    return [k for k in fa if fa[k] != fb[k]]
+    fa, fb = a.run_identity(), b.run_identity()
+    return [k for k in fa if fa[k] != fb.get(k)]
 
 
 def _get(config: SimulationConfig, key: str):

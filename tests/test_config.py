@@ -118,3 +118,16 @@ def test_help_shows_flags_as_flags(command):
     flag = re.search(r"--(quiet|overwrite|toml)\s+(\S+)", text)
     assert flag and flag.group(2)[0].isupper()  # the flag's description follows it, no value label
     assert command == "config" or re.search(r"--\S+\s+-?\w?\s*<(int|float|path|text)>", text)
+
+
+def test_a_run_is_the_same_run_whatever_the_unused_scene_section_says():
+    """A finished hopper run stays the same run when a box default changes (and the other way round):
+    sweeps and calibrations skip it instead of refusing or redoing it."""
+    hopper = SimulationConfig()
+    assert hopper.same_run(hopper.with_overrides(["box.width=40", "box.area_fraction=0.6"]))
+    assert not hopper.same_run(hopper.with_overrides(["hopper.width=25"]))
+    assert "box.width" not in hopper.run_identity() and "hopper.width" in hopper.run_identity()
+    box = SimulationConfig().with_overrides(['scene="box"'])
+    assert box.same_run(box.with_overrides(["hopper.opening=7"]))
+    assert not box.same_run(box.with_overrides(["box.area_fraction=0.6"]))
+    assert not box.same_run(hopper)
