@@ -201,6 +201,7 @@ class Box:
 
     def __post_init__(self):
         _coerce_floats(self)
+        ALLOWED.setdefault("box.width", "0 (square) or a number in [2 d_max, 1e+07]")
         _check_range("box.width", self.width, 0.0, 1e7)
         _check_range("box.height", self.height, 0.0, 1e7)
         _check_range("box.area_fraction", self.area_fraction, 0.0, 0.9, lo_open=True)
