@@ -12,6 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -170,3 +171,21 @@ def test_size_scan_record_and_figure_from_the_chains_results(short_chain, tmp_pa
     grown_rows = json.loads(grown.read_text())["runs"]
     assert len(grown_rows) == len(rows) + 1 and [r["run"] for r in grown_rows].count(rows[0]["run"]) == 1
     assert grown_rows[-1] == rows[0] and any(r["opening"] == 99.0 for r in grown_rows)
+
+
+def test_the_chains_results_hold_chi4_and_the_collision_correlation(short_chain):
+    """Simulated runs carry per-disk collision counts, so their analysis reports the coarse-grained
+    cross-correlation of the collision rate with tau_R^c (a correlation in [-1, 1], with its
+    null's samples) beside chi_4 at each probe length."""
+    from hopperhet.analysis import load_results
+
+    work, done = short_chain
+    assert done.returncode == 0
+    for path in sorted((work / "results").glob("*.h5")):
+        res = load_results(path)
+        c = res.collisions
+        assert c is not None and c["window"] > 0 and 0.0 <= c["censored_fraction"] < 1.0
+        finite = np.isfinite(c["C"])
+        assert finite.any() and np.all(np.abs(c["C"][finite]) <= 1.0 + 1e-12)
+        assert c["null_samples"].shape == (res.settings["null_samples"], len(c["l"]))
+        assert res.chi4 is not None and res.chi4["Q"].shape[0] == len(res.chi4["a"])

@@ -15,7 +15,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import chi4 as chi4_mod, coarse, flow, msd as msd_mod, null, relaxation, static
+from . import chi4 as chi4_mod, coarse, collisions as collisions_mod, flow, msd as msd_mod, null, relaxation, static
 from .fits import fit_power_law
 from .origins import Origins, build_origins, origin_frames
 from .region import (Profile, RegionTolerances, channel_profile, check_region, column_deviation, in_region,
@@ -259,6 +259,9 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
 
     report.stage("chi4")
     chi4 = _chi4(traj, prep, settings) if settings.chi4_a else None
+    chains = None
+    if traj.collisions is not None:
+        chains = _collision_correlation(traj, prep, settings, tau_c_items, mob["tau_c_mean"], l_values)
 
     report.stage("maps")
     mid = origins.n_t0 // 2
@@ -281,6 +284,7 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
         input_path=traj.source, input_sha256=input_sha256, hopperhet_version=__version__,
         map_disk=origins.disk[lo:hi].astype(np.int64), map_tau_c=tau_c_items[lo:hi].copy(),
         region_profile=prep.profile, region_checks=prep.checks, static_removed=static_removed, chi4=chi4,
+        collisions=chains,
         warnings=tuple(warnings), **main, **mob,
     )
     report.finish()
@@ -404,6 +408,29 @@ def _chi4(traj: Trajectory, prep: Prepared, settings: AnalysisSettings) -> dict:
             "lag_time": rows[0].lag_time, "censored": rows[0].censored, "Q": stack("Q"), "chi4": stack("chi4"),
             "chi4_err": stack("chi4_err"), "t_star": stack("t_star"), "chi4_star": stack("chi4_star"),
             "c_max": float(settings.c_max)}
+
+
+def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, tau_c: np.ndarray,
+                           tau_c_mean: float, l_values: np.ndarray) -> dict | None:
+    """The collision rate over a window (``collision_window``, else <tau_R^c>) and its
+    coarse-grained cross-correlation with tau_R^c (AnalysisResult.collisions); None when the
+    window is unknown (no tau_R^c) or shorter than a frame."""
+    window_t = settings.collision_window if settings.collision_window is not None else tau_c_mean
+    dt = float(np.median(np.diff(traj.times)))
+    if not (math.isfinite(window_t) and window_t >= dt):
+        return None
+    window = int(round(window_t / dt))
+    rate = collisions_mod.collision_rates(traj.collisions, traj.times, prep.origins, window)
+    cc = collisions_mod.cross_correlation(rate, tau_c, prep.origins, l_values, box=settings.box, region=prep.region,
+                                          origin_stride=settings.null_origin_stride,
+                                          null_samples=settings.null_samples, seed=settings.null_seed,
+                                          n_blocks=settings.n_blocks)
+    known = np.isfinite(rate)
+    return {"window": window * dt, "window_frames": window, "l": cc.l, "C": cc.C, "C_err": cc.C_err,
+            "null_samples": cc.null, "null_mean": cc.null_mean, "null_sd": cc.null_sd,
+            "n_pairs": cc.n_pairs, "origin_stride": cc.origin_stride,
+            "rate_mean": float(rate[known].mean()) if known.any() else math.nan,
+            "censored_fraction": float(1.0 - known.mean()) if known.size else math.nan}
 
 
 def _group_bits(tau_c: np.ndarray, t_cross: float, settings: AnalysisSettings) -> np.ndarray:

@@ -28,6 +28,9 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
         window_long [2]
     /chi4 (unless no probe length was asked): a [na], lag [nlag] (frames), lag_time [nlag],
         censored [nlag], Q, chi4, chi4_err [na, nlag], t_star, chi4_star [na]; attr c_max
+    /collisions (records with per-disk collision counts): l [nl], C, C_err, null_mean, null_sd,
+        n_pairs [nl], null_samples [K, nl]; attrs window, window_frames, origin_stride,
+        rate_mean, censored_fraction (hopperhet.analysis.collisions)
 
 The summary is also written as JSON (non-finite numbers as null).
 """
@@ -132,6 +135,7 @@ class AnalysisResult:
     region_checks: dict[str, Any] = field(default_factory=dict)
     static_removed: dict[str, Any] | None = None
     chi4: dict[str, Any] | None = None
+    collisions: dict[str, Any] | None = None
     warnings: tuple[str, ...] = ()
 
     @property
@@ -202,6 +206,8 @@ def _results_tree(result: AnalysisResult) -> tuple[dict[str, Any], dict[str, dic
         _dict_to_tree("static_removed", result.static_removed, datasets, attrs)
     if result.chi4 is not None:
         _dict_to_tree("chi4", result.chi4, datasets, attrs)
+    if result.collisions is not None:
+        _dict_to_tree("collisions", result.collisions, datasets, attrs)
     datasets.update({"hist/edges": result.hist_edges, "hist/density": result.hist_density,
                      "maps/positions": result.map_positions, "maps/diameter": result.map_diameter,
                      "maps/tau": result.map_tau, "maps/tau_cg": result.map_tau_cg, "maps/l": result.map_l,
@@ -308,4 +314,5 @@ def load_results(path: str | os.PathLike) -> AnalysisResult:
         warnings=tuple(json.loads(_str(root.get("warnings_json", "[]")))),
         static_removed=_dict_from_tree("static_removed", datasets, attrs) if "static_removed" in attrs else None,
         chi4=_dict_from_tree("chi4", datasets, attrs) if "chi4" in attrs else None,
+        collisions=_dict_from_tree("collisions", datasets, attrs) if "collisions" in attrs else None,
     )

@@ -150,6 +150,10 @@ class AnalysisSettings:
     * ``fit_short``, ``fit_long`` (t_lo, t_hi) or None: power-law fit windows in time units;
       None = (first lag, 10 x first lag) and (0.1 t_cross, 0.5 t_cross).
     * ``chunk_items``: coarse-graining work items per kernel launch (memory bound only).
+    * ``collision_window``: the window (time units) of the per-disk collision rate whose
+      coarse-grained cross-correlation with tau_R^c is reported when the record holds per-disk
+      collision counts (:mod:`hopperhet.analysis.collisions`); None: <tau_R^c> of the run.
+      It uses the null's shuffles (``null_samples``) and origin stride.
     * ``chi4_a``: probe lengths a of the self-overlap Q(t) and its four-point susceptibility
       chi_4(t) (:mod:`hopperhet.analysis.chi4`), on the MSD's lag grid; default 0.1, 0.45 (the
       paper's r_c at v_f = 0.45) and 1.0, the paper's Fig. 1 lengths; empty: none.
@@ -188,6 +192,7 @@ class AnalysisSettings:
     fit_long: tuple[float, float] | None = None
     chunk_items: int = 4096
     chi4_a: tuple[float, ...] = (0.1, 0.45, 1.0)
+    collision_window: float | None = None
 
     def __post_init__(self):
         set_ = lambda n, v: object.__setattr__(self, n, v)  # noqa: E731
@@ -256,6 +261,8 @@ class AnalysisSettings:
         if any(not (math.isfinite(v) and v > 0.0) for v in chi4_a) or len(set(chi4_a)) != len(chi4_a):
             raise SettingsError("chi4_a", self.chi4_a, "a list of distinct, finite lengths > 0 (or empty)")
         set_("chi4_a", chi4_a)
+        if self.collision_window is not None:
+            set_("collision_window", _number("collision_window", self.collision_window, 0.0, math.inf, lo_open=True))
 
     # -- values ----------------------------------------------------------------------------
     def r_values(self) -> np.ndarray:

@@ -11,6 +11,8 @@ A trajectory is F snapshots of N disks in 2D.  Shapes and units (d_s = 1, time s
   never counted as motion.
 * ``velocities``  [F, N, 2] f64 or None (None: the analysis uses finite differences).
 * ``diameters``   [N] f64 or None.
+* ``collisions``  [F, N] i64 or None: collisions of disk i between frames f-1 and f (frame 0:
+  since the record began); the collision-rate maps (:mod:`hopperhet.analysis.collisions`) need it.
 * ``region``      (x0, x1, y0, y1) or None: the analysis region A the simulator proposed.
 * ``source``      free text, usually the path the record was read from.
 
@@ -54,6 +56,7 @@ class Trajectory:
     diameters: np.ndarray | None = None
     region: tuple[float, float, float, float] | None = None
     source: str = ""
+    collisions: np.ndarray | None = None
 
     def __post_init__(self):
         set_ = lambda name, v: object.__setattr__(self, name, v)  # noqa: E731
@@ -110,6 +113,13 @@ class Trajectory:
             diam = np.array(self.diameters, dtype=np.float64, copy=True)
             if diam.shape != (n_disks,):
                 raise TrajectoryError(f"diameters must have shape [N] = ({n_disks},); got {diam.shape}")
+        coll = None
+        if self.collisions is not None:
+            coll = np.array(self.collisions, dtype=np.int64, copy=True)
+            if coll.shape != (n_frames, n_disks):
+                raise TrajectoryError(f"collisions must have shape [F, N] = ({n_frames}, {n_disks}); got {coll.shape}")
+            if np.any(coll < 0):
+                raise TrajectoryError("collisions must be counts >= 0")
         region = None
         if self.region is not None:
             from .region import validate_region
@@ -119,7 +129,8 @@ class Trajectory:
             except ValueError as exc:
                 raise TrajectoryError(f"region: {exc}") from None
         for name, value in (("positions", pos), ("times", times), ("present", present),
-                            ("reinserted", reinserted), ("velocities", vel), ("diameters", diam)):
+                            ("reinserted", reinserted), ("velocities", vel), ("diameters", diam),
+                            ("collisions", coll)):
             set_(name, None if value is None else _readonly(np.ascontiguousarray(value)))
         set_("region", region)
         set_("source", str(self.source))
@@ -149,10 +160,10 @@ class Trajectory:
         snapshot, dt_snap -> k dt_snap).  A disk re-inserted or absent at any skipped frame
         is marked re-inserted at the next kept one, so a subsampled record never counts a
         re-insertion as motion (the same rule as ``load_trajectory(..., frames=...)``)."""
-        positions, times, present, reinserted, velocities = _select_frames(
-            frames, self.positions, self.times, self.present, self.reinserted, self.velocities)
+        positions, times, present, reinserted, velocities, collisions = _select_frames(
+            frames, self.positions, self.times, self.present, self.reinserted, self.velocities, self.collisions)
         return dataclasses.replace(self, positions=positions, times=times, present=present, reinserted=reinserted,
-                                   velocities=velocities)
+                                   velocities=velocities, collisions=collisions)
 
     def replace(self, **changes) -> "Trajectory":
         """A copy with some fields changed (validated again)."""
@@ -217,8 +228,9 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
 
     Reads ``/particles/<group>/position/{step,time,value}`` (value [F, N, 2]), and when
     present ``velocity`` (same form), ``diameter`` [N] (a dataset or an element's value at
-    frame 0), ``/observables/<group>/present`` ([F, N] i8) and ``reinsertions`` ([F, N] i32,
-    re-insertions since the previous frame; ``reinserted = count > 0``), and the analysis
+    frame 0), ``/observables/<group>/present`` ([F, N] i8), ``reinsertions`` ([F, N] i32,
+    re-insertions since the previous frame; ``reinserted = count > 0``) and ``collisions``
+    ([F, N], collisions since the previous frame; summed over skipped frames), and the analysis
     region ``/parameters/analysis_region`` [4] = (x0, x1, y0, y1).  Missing observables give
     None.  ``group`` picks the particles group when there are several.
 
@@ -264,7 +276,7 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
         if vel is not None:
             elements["velocity"] = vel
         og = f.get(f"observables/{gname}")
-        for obs in ("present", "reinsertions"):
+        for obs in ("present", "reinsertions", "collisions"):
             if og is not None and obs in og:
                 elements[obs] = _time_element(og, obs, f"/observables/{gname}", path, required=False)
         n_complete, n_max = None, 0
@@ -298,6 +310,9 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
         reinserted = None
         if "reinsertions" in elements:
             reinserted = np.asarray(elements["reinsertions"][2][:n_complete]) > 0
+        collisions = None
+        if "collisions" in elements:
+            collisions = np.asarray(elements["collisions"][2][:n_complete], dtype=np.int64)
         diameters = None
         if "diameter" in pg:
             d = pg["diameter"]
@@ -313,16 +328,17 @@ def load_trajectory(path: str | os.PathLike, group: str | None = None, frames: s
             raise TrajectoryError(f"{path}: times are not strictly increasing (time[{k}] = {times[k]!r} <= "
                                   f"time[{k - 1}] = {times[k - 1]!r})")
     if frames is not None:
-        positions, times, present, reinserted, velocities = _select_frames(
-            frames, positions, times, present, reinserted, velocities)
+        positions, times, present, reinserted, velocities, collisions = _select_frames(
+            frames, positions, times, present, reinserted, velocities, collisions)
     try:
         return Trajectory(positions=positions, times=times, present=present, reinserted=reinserted,
-                          velocities=velocities, diameters=diameters, region=region, source=os.path.abspath(path))
+                          velocities=velocities, diameters=diameters, region=region, source=os.path.abspath(path),
+                          collisions=collisions)
     except TrajectoryError as exc:
         raise TrajectoryError(f"{path}: {exc}") from None
 
 
-def _select_frames(frames: slice, positions, times, present, reinserted, velocities):
+def _select_frames(frames: slice, positions, times, present, reinserted, velocities, collisions=None):
     if not isinstance(frames, slice):
         raise TypeError("frames must be a slice")
     idx = np.arange(len(times))[frames]
@@ -343,5 +359,11 @@ def _select_frames(frames: slice, positions, times, present, reinserted, velocit
         reinserted = new_re
     elif reinserted is not None:
         reinserted = reinserted[idx]
+    if collisions is not None and len(idx) > 0:  # the counts since the previous kept frame
+        total = np.cumsum(collisions, axis=0)
+        kept = total[idx]
+        collisions = np.concatenate([kept[:1], np.diff(kept, axis=0)])
+    elif collisions is not None:
+        collisions = collisions[idx]
     sel = lambda a: None if a is None else a[idx]  # noqa: E731
-    return sel(positions), times[idx], sel(present), reinserted, sel(velocities)
+    return sel(positions), times[idx], sel(present), reinserted, sel(velocities), collisions

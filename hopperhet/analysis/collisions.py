@@ -1,0 +1,118 @@
+"""Collision-rate maps and their cross-correlation with tau_R^c (issue 15, items 1 and 2).
+
+The paper leaves open whether its frequently colliding chains coincide with the slow or the
+fast regions of tau_R^c.  Here, for an item (origin t0, disk i in A at t0, as for tau_R) and
+a window of w frames,
+
+    rate_i(t0) = (collisions of i in the frames t0 + 1 .. t0 + w) / (t_{t0 + w} - t_{t0})
+
+known when the disk is followed over the whole window (its segment end at or after
+t0 + w), else censored (NaN): a disk that leaves A or is re-inserted meanwhile has no rate.
+Both fields are coarse-grained with the analysis's own l x l boxes
+(:func:`hopperhet.analysis.coarse.coarse_values`: the box mean over the known disks of the
+origin, the box rule of the settings), on every m-th origin.  At each l
+
+    C(l) = sum (X - <X>_o)(Y - <Y>_o) / sqrt(sum (X - <X>_o)^2 sum (Y - <Y>_o)^2)
+
+over the (origin, centre) pairs where both coarse values X (rate) and Y (tau_R^c) are
+finite, <.>_o the mean over those of the centre's origin: a Pearson correlation of the
+fluctuations about each origin's mean.  C < 0 means fast-relaxing (small tau_R^c) boxes
+collide more.  Its null: the rates permuted among the known items of each origin (positions
+and censoring kept, :func:`hopperhet.analysis.null.shuffled_tau`), K samples; its error: a
+jackknife over blocks of consecutive origins.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import coarse
+from .null import shuffled_tau
+from .origins import Origins
+
+
+def collision_rates(collisions: np.ndarray, times: np.ndarray, origins: Origins, window: int) -> np.ndarray:
+    """rate [n_items] (NaN where censored) over ``window`` frames after each item's origin
+    (module docstring); ``collisions`` [F, N] per-frame counts (Trajectory.collisions)."""
+    if not (isinstance(window, (int, np.integer)) and window >= 1):
+        raise ValueError(f"window = {window!r}: expected a number of frames >= 1")
+    total = np.cumsum(np.asarray(collisions, dtype=np.int64), axis=0)
+    f0, disk = origins.frame.astype(np.int64), origins.disk.astype(np.int64)
+    f1 = f0 + int(window)
+    known = (f1 <= origins.end) & (f1 < len(times))
+    rate = np.full(origins.n_items, np.nan)
+    k = np.nonzero(known)[0]
+    rate[k] = (total[f1[k], disk[k]] - total[f0[k], disk[k]]) / (times[f1[k]] - times[f0[k]])
+    return rate
+
+
+def _coarse(values: np.ndarray, origins: Origins, l_values: np.ndarray, o: int, box: str, region) -> np.ndarray:
+    """[n_A, nl] box means of ``values`` over the known items of origin ``o``."""
+    known = np.isfinite(values).astype(np.int32)
+    return coarse.coarse_values(values[:, None], known, origins, l_values, o, box=box, region=region)[:, 0, :]
+
+
+@dataclass(frozen=True)
+class CrossCorrelation:
+    """C(l) [nl] with its jackknife error, the null's samples [K, nl], and the pairs used [nl]."""
+
+    l: np.ndarray
+    C: np.ndarray
+    C_err: np.ndarray
+    null: np.ndarray
+    n_pairs: np.ndarray
+    origin_stride: int
+
+    @property
+    def null_mean(self) -> np.ndarray:
+        return self.null.mean(axis=0) if len(self.null) else np.full(self.C.shape, np.nan)
+
+    @property
+    def null_sd(self) -> np.ndarray:
+        return self.null.std(axis=0, ddof=1) if len(self.null) > 1 else np.full(self.C.shape, np.nan)
+
+
+def _moments(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """[4, nl]: (n, sum dx dy, sum dx^2, sum dy^2) of one origin's centres about its means."""
+    ok = np.isfinite(x) & np.isfinite(y)
+    n = ok.sum(axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mx = np.where(ok, x, 0.0).sum(axis=0) / n
+        my = np.where(ok, y, 0.0).sum(axis=0) / n
+    dx = np.where(ok, x - mx, 0.0)
+    dy = np.where(ok, y - my, 0.0)
+    return np.stack([n, (dx * dy).sum(axis=0), (dx * dx).sum(axis=0), (dy * dy).sum(axis=0)])
+
+
+def _corr(m: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return m[1] / np.sqrt(m[2] * m[3])
+
+
+def cross_correlation(rate: np.ndarray, tau_c: np.ndarray, origins: Origins, l_values: np.ndarray, *,
+                      box: str = "shift", region=None, origin_stride: int = 8, null_samples: int = 2,
+                      seed: int = 0, n_blocks: int = 5) -> CrossCorrelation:
+    """C(l) between the coarse-grained collision rate and tau_R^c (module docstring)."""
+    l_values = np.asarray(l_values, dtype=np.float64)
+    picked = np.arange(0, origins.n_t0, max(int(origin_stride), 1))
+    rates = [np.asarray(rate, dtype=np.float64)]
+    for s in range(int(null_samples)):
+        known = np.isfinite(rate).astype(np.int32)
+        rates.append(shuffled_tau(np.asarray(rate, dtype=np.float64)[:, None], known, origins, seed, s)[:, 0])
+    per = np.zeros((len(rates), len(picked), 4, l_values.size))
+    for j, o in enumerate(picked):
+        y = _coarse(np.asarray(tau_c, dtype=np.float64), origins, l_values, int(o), box, region)
+        for k, r in enumerate(rates):
+            per[k, j] = _moments(_coarse(r, origins, l_values, int(o), box, region), y)
+    total = per.sum(axis=1)
+    C = _corr(total[0])
+    blocks = np.array_split(np.arange(len(picked)), max(min(n_blocks, len(picked)), 1))
+    err = np.full(l_values.size, np.nan)
+    if len(blocks) > 1:
+        jack = np.array([_corr(total[0] - per[0, b].sum(axis=0)) for b in blocks])
+        g = len(blocks)
+        err = np.sqrt((g - 1) / g * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0))
+    null = np.array([_corr(t) for t in total[1:]]).reshape(-1, l_values.size)
+    return CrossCorrelation(l=l_values, C=C, C_err=err, null=null, n_pairs=total[0, 0].astype(np.int64),
+                            origin_stride=int(origin_stride))

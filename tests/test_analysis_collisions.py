@@ -1,0 +1,68 @@
+"""Collision rates per item and their cross-correlation with tau_R^c: a direct computation of the
+rates, a planted anticorrelation that the measure finds and its shuffled null does not, and
+independent fields that give no correlation."""
+import numpy as np
+import pytest
+
+from hopperhet.analysis.collisions import collision_rates, cross_correlation
+from hopperhet.analysis.origins import build_origins, origin_frames
+
+
+def _lattice(side=14, f=60, seed=0):
+    rng = np.random.default_rng(seed)
+    xy = np.stack(np.meshgrid(np.arange(side, dtype=float), np.arange(side, dtype=float)), -1).reshape(-1, 2)
+    n = len(xy)
+    positions = np.broadcast_to(xy, (f, n, 2)).copy()
+    in_a = np.ones((f, n), bool)
+    end = np.minimum(np.arange(f)[:, None] + rng.integers(3, 40, (f, n)), f - 1)
+    return positions, build_origins(in_a, end, positions, origin_frames(f, 4)), rng
+
+
+def test_rates_are_collisions_over_the_window_where_the_disk_is_followed():
+    positions, origins, rng = _lattice(side=5, f=30)
+    collisions = rng.integers(0, 4, (30, 25))
+    times = np.cumsum(rng.uniform(0.5, 1.5, 30))
+    rate = collision_rates(collisions, times, origins, 6)
+    for k in range(origins.n_items):
+        f0, i, e = origins.frame[k], origins.disk[k], origins.end[k]
+        if f0 + 6 <= e and f0 + 6 < 30:
+            assert rate[k] == pytest.approx(collisions[f0 + 1:f0 + 7, i].sum() / (times[f0 + 6] - times[f0]), rel=1e-12)
+        else:
+            assert np.isnan(rate[k])
+    with pytest.raises(ValueError, match="window"):
+        collision_rates(collisions, times, origins, 0)
+
+
+def _smooth_field(origins, rng, scale=3.0):
+    """Per item: a smooth random field of position (a few d across), fresh at each origin."""
+    out = np.empty(origins.n_items)
+    for o in range(origins.n_t0):
+        a, b = origins.offsets[o], origins.offsets[o + 1]
+        x, y = origins.position[a:b].T
+        phase = rng.uniform(0, 2 * np.pi, 2)
+        out[a:b] = np.sin(x / scale + phase[0]) + np.cos(y / scale + phase[1])
+    return out
+
+
+def test_a_planted_anticorrelation_is_found_and_its_null_is_not(taichi_runtime):
+    positions, origins, rng = _lattice()
+    field = _smooth_field(origins, rng)
+    tau_c = 5.0 + field + 0.3 * rng.normal(size=origins.n_items)
+    rate = 3.0 - field + 0.3 * rng.normal(size=origins.n_items)  # fast (small tau) regions collide more
+    rate[rng.random(origins.n_items) < 0.2] = np.nan  # censored
+    tau_c[rng.random(origins.n_items) < 0.2] = np.nan
+    l_values = np.array([1.0, 2.0, 3.0, 5.0])
+    res = cross_correlation(rate, tau_c, origins, l_values, box="clip", origin_stride=1, null_samples=4)
+    assert np.all(res.C < -0.5)
+    assert np.all(res.C[1:] < res.C[0])  # averaging over boxes removes the independent noise
+    assert np.all(np.abs(res.null_mean) < 0.15) and np.all(np.isfinite(res.C_err))
+    assert np.all(res.n_pairs > 0)
+
+
+def test_independent_fields_are_not_correlated(taichi_runtime):
+    positions, origins, rng = _lattice(seed=2)
+    tau_c = 5.0 + _smooth_field(origins, rng)
+    rate = 3.0 + _smooth_field(origins, rng)
+    res = cross_correlation(rate, tau_c, origins, np.array([1.0, 2.0, 4.0]), box="clip", origin_stride=1,
+                            null_samples=2)
+    assert np.all(np.abs(res.C) < 4 * res.C_err + 0.1)
