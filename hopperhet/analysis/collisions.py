@@ -19,7 +19,10 @@ finite, <.>_o the mean over those of the centre's origin: a Pearson correlation 
 fluctuations about each origin's mean.  C < 0 means fast-relaxing (small tau_R^c) boxes
 collide more.  Its null: the rates permuted among the known items of each origin (positions
 and censoring kept, :func:`hopperhet.analysis.null.shuffled_tau`), K samples; its error: a
-jackknife over blocks of consecutive origins.
+jackknife over blocks of consecutive origins.  A static pattern (the hopper's mobility
+gradient across the channel) correlates the two fields with no dynamics at all, so the
+analysis also reports C(l) after removing each field's time-averaged map
+(:mod:`hopperhet.analysis.static`).
 """
 from __future__ import annotations
 

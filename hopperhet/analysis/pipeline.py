@@ -425,10 +425,19 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
                                           origin_stride=settings.null_origin_stride,
                                           null_samples=settings.null_samples, seed=settings.null_seed,
                                           n_blocks=settings.n_blocks)
+    # the same with each field's time-averaged map (static.py, static_cell) removed: a static
+    # gradient across the channel correlates the two fields without any dynamics
+    fields = np.column_stack([rate, tau_c])
+    bare = fields - static.static_map(fields, prep.origins, prep.region, settings.static_cell).per_item
+    cs = collisions_mod.cross_correlation(bare[:, 0], bare[:, 1], prep.origins, l_values, box=settings.box,
+                                          region=prep.region, origin_stride=settings.null_origin_stride,
+                                          null_samples=settings.null_samples, seed=settings.null_seed,
+                                          n_blocks=settings.n_blocks)
     known = np.isfinite(rate)
     return {"window": window * dt, "window_frames": window, "l": cc.l, "C": cc.C, "C_err": cc.C_err,
             "null_samples": cc.null, "null_mean": cc.null_mean, "null_sd": cc.null_sd,
             "n_pairs": cc.n_pairs, "origin_stride": cc.origin_stride,
+            "C_static_removed": cs.C, "C_static_removed_err": cs.C_err, "null_mean_static_removed": cs.null_mean,
             "rate_mean": float(rate[known].mean()) if known.any() else math.nan,
             "censored_fraction": float(1.0 - known.mean()) if known.size else math.nan}
 

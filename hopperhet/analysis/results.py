@@ -29,7 +29,8 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
     /chi4 (unless no probe length was asked): a [na], lag [nlag] (frames), lag_time [nlag],
         censored [nlag], Q, chi4, chi4_err [na, nlag], t_star, chi4_star [na]; attr c_max
     /collisions (records with per-disk collision counts): l [nl], C, C_err, null_mean, null_sd,
-        n_pairs [nl], null_samples [K, nl]; attrs window, window_frames, origin_stride,
+        n_pairs [nl], null_samples [K, nl], C_static_removed, C_static_removed_err,
+        null_mean_static_removed [nl] (both maps removed); attrs window, window_frames, origin_stride,
         rate_mean, censored_fraction (hopperhet.analysis.collisions)
 
 The summary is also written as JSON (non-finite numbers as null).
