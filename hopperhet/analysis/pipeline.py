@@ -421,18 +421,19 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
         return None
     window = int(round(window_t / dt))
     rate = collisions_mod.collision_rates(traj.collisions, traj.times, prep.origins, window)
-    cc = collisions_mod.cross_correlation(rate, tau_c, prep.origins, l_values, box=settings.box, region=prep.region,
-                                          origin_stride=settings.null_origin_stride,
-                                          null_samples=settings.null_samples, seed=settings.null_seed,
-                                          n_blocks=settings.n_blocks)
+
+    def correlate(x, y):
+        return collisions_mod.cross_correlation(x, y, prep.origins, l_values, box=settings.box, region=prep.region,
+                                                origin_stride=settings.null_origin_stride,
+                                                null_samples=settings.null_samples, seed=settings.null_seed,
+                                                n_blocks=settings.n_blocks)
+
+    cc = correlate(rate, tau_c)
     # the same with each field's time-averaged map (static.py, static_cell) removed: a static
     # gradient across the channel correlates the two fields without any dynamics
     fields = np.column_stack([rate, tau_c])
     bare = fields - static.static_map(fields, prep.origins, prep.region, settings.static_cell).per_item
-    cs = collisions_mod.cross_correlation(bare[:, 0], bare[:, 1], prep.origins, l_values, box=settings.box,
-                                          region=prep.region, origin_stride=settings.null_origin_stride,
-                                          null_samples=settings.null_samples, seed=settings.null_seed,
-                                          n_blocks=settings.n_blocks)
+    cs = correlate(bare[:, 0], bare[:, 1])
     known = np.isfinite(rate)
     return {"window": window * dt, "window_frames": window, "l": cc.l, "C": cc.C, "C_err": cc.C_err,
             "null_samples": cc.null, "null_mean": cc.null_mean, "null_sd": cc.null_sd,
