@@ -5,7 +5,8 @@
 For each results file (``hopperhet analyze`` of a run with per-disk collision counts) the
 record holds the run's v_f, r_c (and whether it is a bound), the collision-rate window, C(l)
 with its error and its permuted null, the same with both time-averaged maps removed
-(:mod:`hopperhet.analysis.collisions`), and chi_4's peak (t*, chi_4*) at each probe length
+(:mod:`hopperhet.analysis.collisions`), the share of each mobility group on chains over the
+chain criteria's grid, and chi_4's peak (t*, chi_4*) at each probe length
 (:mod:`hopperhet.analysis.chi4`).  It reads the results files only.
 """
 from __future__ import annotations
@@ -17,7 +18,8 @@ from pathlib import Path
 from hopperhet.io.jsonable import to_jsonable
 
 COLLISION_KEYS = ("window", "rate_mean", "censored_fraction", "origin_stride", "l", "C", "C_err", "null_mean",
-                  "null_sd", "C_static_removed", "C_static_removed_err", "null_mean_static_removed")
+                  "null_sd", "C_static_removed", "C_static_removed_err", "null_mean_static_removed", "groups",
+                  "chain_quantile", "chain_gap", "on_chain_share", "on_chain_share_static_removed")
 
 
 def measure(path: Path) -> dict:

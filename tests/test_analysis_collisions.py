@@ -66,3 +66,23 @@ def test_independent_fields_are_not_correlated(taichi_runtime):
     res = cross_correlation(rate, tau_c, origins, np.array([1.0, 2.0, 4.0]), box="clip", origin_stride=1,
                             null_samples=2)
     assert np.all(np.abs(res.C) < 4 * res.C_err + 0.1)
+
+
+def test_chains_are_clusters_of_frequent_disks_in_contact():
+    from hopperhet.analysis.collisions import _clusters, on_chains
+
+    # a row of 6 touching disks, a pair, and a lone disk
+    pos = np.array([[x, 0.0] for x in range(6)] + [[10.0, 5.0], [11.0, 5.0], [20.0, 20.0]])
+    labels = _clusters(pos, np.full(len(pos), 0.5), 0.05)
+    assert len(set(labels[:6])) == 1 and labels[6] == labels[7] != labels[0] and labels[8] not in labels[:8]
+    # one origin: the row collides most, the rest little; the chain is the row only (min_size 3)
+    in_a = np.ones((3, len(pos)), bool)
+    origins = build_origins(in_a, np.full((3, len(pos)), 2), np.broadcast_to(pos, (3,) + pos.shape).copy(),
+                            np.array([0]))
+    rate = np.array([9.0] * 6 + [8.0, 8.0, 1.0])
+    rate_missing = rate.copy()
+    rate_missing[2] = np.nan  # a censored disk breaks the row into two pieces of 2 and 3
+    on, looked = on_chains(rate, origins, np.full(len(pos), 0.5), quantile=0.5, origin_stride=1)
+    assert on.tolist() == [True] * 6 + [False] * 3 and looked.all()
+    on, looked = on_chains(rate_missing, origins, np.full(len(pos), 0.5), quantile=0.0, origin_stride=1)
+    assert on.tolist() == [False, False, False, True, True, True, False, False, False] and not looked[2]

@@ -23,6 +23,13 @@ jackknife over blocks of consecutive origins.  A static pattern (the hopper's mo
 gradient across the channel) correlates the two fields with no dynamics at all, so the
 analysis also reports C(l) after removing each field's time-averaged map
 (:mod:`hopperhet.analysis.static`).
+
+Chains (:func:`on_chains`).  The run file records how often each disk collides, not with
+whom, so a chain is read from the snapshot: at each origin the disks whose rate is at or above
+the ``quantile`` of the origin's known rates ("frequent"), linked where two are within contact
+(centre distance below (R_i + R_j)(1 + gap)), form clusters; a cluster of at least
+``min_size`` disks is a chain.  The thresholds are parameters, and the analysis reports the
+results over a small grid of them, so that a conclusion can be checked not to hang on one.
 """
 from __future__ import annotations
 
@@ -119,3 +126,41 @@ def cross_correlation(rate: np.ndarray, tau_c: np.ndarray, origins: Origins, l_v
     null = np.array([_corr(t) for t in total[1:]]).reshape(-1, l_values.size)
     return CrossCorrelation(l=l_values, C=C, C_err=err, null=null, n_pairs=total[0, 0].astype(np.int64),
                             origin_stride=int(origin_stride))
+
+
+def _clusters(pos: np.ndarray, radius: np.ndarray, gap: float) -> np.ndarray:
+    """Connected-component labels [n] of disks linked where within (R_i + R_j)(1 + gap)."""
+    n = len(pos)
+    labels = np.arange(n)
+    if n < 2:
+        return labels
+    d = np.sqrt(((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1))
+    i, j = np.nonzero(np.triu(d < (radius[:, None] + radius[None, :]) * (1.0 + gap), 1))
+    while True:  # each pass hands every link the smaller label of its two ends
+        low = np.minimum(labels[i], labels[j])
+        new = labels.copy()
+        np.minimum.at(new, i, low)
+        np.minimum.at(new, j, low)
+        new = new[new]  # and follows labels to their own label
+        if np.array_equal(new, labels):
+            return labels
+        labels = new
+
+
+def on_chains(rate: np.ndarray, origins: Origins, radius: np.ndarray, *, quantile: float = 0.8, gap: float = 0.05,
+              min_size: int = 3, origin_stride: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """(on [n_items] bool: the item sits on a chain; looked [n_items] bool: the item was looked
+    at, its origin one of every ``origin_stride``-th and its rate known); module docstring."""
+    on = np.zeros(origins.n_items, bool)
+    looked = np.zeros(origins.n_items, bool)
+    for o in range(0, origins.n_t0, max(int(origin_stride), 1)):
+        a, b = int(origins.offsets[o]), int(origins.offsets[o + 1])
+        idx = a + np.nonzero(np.isfinite(rate[a:b]))[0]
+        if idx.size == 0:
+            continue
+        looked[idx] = True
+        freq = idx[rate[idx] >= np.quantile(rate[idx], quantile)]
+        labels = _clusters(origins.position[freq], radius[freq], gap)
+        _, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
+        on[freq[counts[inverse] >= min_size]] = True
+    return on, looked

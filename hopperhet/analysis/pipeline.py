@@ -261,7 +261,8 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
     chi4 = _chi4(traj, prep, settings) if settings.chi4_a else None
     chains = None
     if traj.collisions is not None:
-        chains = _collision_correlation(traj, prep, settings, tau_c_items, mob["tau_c_mean"], l_values)
+        chains = _collision_correlation(traj, prep, settings, tau_c_items, mob["tau_c_mean"], mob["t_cross"],
+                                        l_values)
 
     report.stage("maps")
     mid = origins.n_t0 // 2
@@ -410,11 +411,16 @@ def _chi4(traj: Trajectory, prep: Prepared, settings: AnalysisSettings) -> dict:
             "c_max": float(settings.c_max)}
 
 
+#: (quantile, contact gap) of the chain criteria reported, the first the reference
+CHAIN_GRID = ((0.8, 0.05), (0.7, 0.05), (0.9, 0.05), (0.8, 0.02), (0.8, 0.10))
+
+
 def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, tau_c: np.ndarray,
-                           tau_c_mean: float, l_values: np.ndarray) -> dict | None:
-    """The collision rate over a window (``collision_window``, else <tau_R^c>) and its
-    coarse-grained cross-correlation with tau_R^c (AnalysisResult.collisions); None when the
-    window is unknown (no tau_R^c) or shorter than a frame."""
+                           tau_c_mean: float, t_cross: float, l_values: np.ndarray) -> dict | None:
+    """The collision rate over a window (``collision_window``, else <tau_R^c>), its
+    coarse-grained cross-correlation with tau_R^c and the share of each mobility group on
+    chains (AnalysisResult.collisions); None when the window is unknown (no tau_R^c) or
+    shorter than a frame."""
     window_t = settings.collision_window if settings.collision_window is not None else tau_c_mean
     dt = float(np.median(np.diff(traj.times)))
     if not (math.isfinite(window_t) and window_t >= dt):
@@ -434,11 +440,26 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
     fields = np.column_stack([rate, tau_c])
     bare = fields - static.static_map(fields, prep.origins, prep.region, settings.static_cell).per_item
     cs = correlate(bare[:, 0], bare[:, 1])
+    # chains (of frequent colliders by the rate itself, and by the rate above its local mean)
+    # and the share of each mobility group (msd.GROUPS, as for the MSD) that sits on one
+    radius = 0.5 * (np.ones(prep.origins.n_items) if traj.diameters is None else traj.diameters[prep.origins.disk])
+    bits = _group_bits(tau_c, t_cross, settings)
+    share = np.full((2, len(CHAIN_GRID), len(msd_mod.GROUPS)), np.nan)
+    for v, values in enumerate((rate, bare[:, 0])):
+        for k, (quantile, gap) in enumerate(CHAIN_GRID):
+            on, looked = collisions_mod.on_chains(values, prep.origins, radius, quantile=quantile, gap=gap,
+                                                  origin_stride=settings.null_origin_stride)
+            for g in range(len(msd_mod.GROUPS)):
+                member = looked & ((bits >> g) & 1).astype(bool)
+                share[v, k, g] = on[member].mean() if member.any() else np.nan
     known = np.isfinite(rate)
     return {"window": window * dt, "window_frames": window, "l": cc.l, "C": cc.C, "C_err": cc.C_err,
             "null_samples": cc.null, "null_mean": cc.null_mean, "null_sd": cc.null_sd,
             "n_pairs": cc.n_pairs, "origin_stride": cc.origin_stride,
             "C_static_removed": cs.C, "C_static_removed_err": cs.C_err, "null_mean_static_removed": cs.null_mean,
+            "chain_quantile": np.array([q for q, _ in CHAIN_GRID]), "chain_gap": np.array([g for _, g in CHAIN_GRID]),
+            "on_chain_share": share[0], "on_chain_share_static_removed": share[1],
+            "groups": ",".join(msd_mod.GROUPS),
             "rate_mean": float(rate[known].mean()) if known.any() else math.nan,
             "censored_fraction": float(1.0 - known.mean()) if known.size else math.nan}
 

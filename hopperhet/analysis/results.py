@@ -30,8 +30,11 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
         censored [nlag], Q, chi4, chi4_err [na, nlag], t_star, chi4_star [na]; attr c_max
     /collisions (records with per-disk collision counts): l [nl], C, C_err, null_mean, null_sd,
         n_pairs [nl], null_samples [K, nl], C_static_removed, C_static_removed_err,
-        null_mean_static_removed [nl] (both maps removed); attrs window, window_frames, origin_stride,
-        rate_mean, censored_fraction (hopperhet.analysis.collisions)
+        null_mean_static_removed [nl] (both maps removed), chain_quantile, chain_gap [nc] (the
+        chain criteria), on_chain_share, on_chain_share_static_removed [nc, n_groups] (the share
+        of each group of attr groups on chains of frequent colliders by their rate, or by their
+        rate above its time-averaged map); attrs window, window_frames, origin_stride,
+        rate_mean, censored_fraction, groups (hopperhet.analysis.collisions)
 
 The summary is also written as JSON (non-finite numbers as null).
 """
