@@ -86,3 +86,22 @@ def test_chains_are_clusters_of_frequent_disks_in_contact():
     assert on.tolist() == [True] * 6 + [False] * 3 and looked.all()
     on, looked = on_chains(rate_missing, origins, np.full(len(pos), 0.5), quantile=0.0, origin_stride=1)
     assert on.tolist() == [False, False, False, True, True, True, False, False, False] and not looked[2]
+
+
+def test_the_analysis_finds_a_planted_dynamic_correlation_and_keeps_it_with_the_maps_removed(taichi_runtime):
+    """channel_flow's slow domains move with the flow and their disks collide twice as often:
+    C(l) > 0, the null ~0, and the correlation survives removing the time-averaged maps (it is
+    not static); the slowest disks sit on chains more often than the rest."""
+    from hopperhet.analysis import AnalysisSettings, run_analysis
+    from hopperhet.analysis.synthetic import channel_flow
+
+    traj = channel_flow(n_disks=400, n_frames=600, width=15, height=40, v_f=0.5, dt=0.1, domain=4, step_slow=0.02,
+                        step_fast=0.1, seed=3, collision_rate=50.0)
+    res = run_analysis(traj, AnalysisSettings(r_grid=(0.1, 1.0, 0.1), stride=10, msd_points_per_decade=8,
+                                              null_origin_stride=2))
+    c = res.collisions
+    assert np.all(c["C"][:6] > 0.5) and np.all(np.abs(c["null_mean"][:6]) < 0.1)
+    assert np.all(c["C_static_removed"][:6] > 0.5)
+    names = c["groups"].split(",")
+    share = np.asarray(c["on_chain_share"])[0]
+    assert share[names.index("hh_slow")] > 2 * share[names.index("hh_fast")]

@@ -28,7 +28,7 @@ runner = CliRunner()
 
 def _flow(v_f, seed):
     return channel_flow(n_disks=250, n_frames=300, width=12, height=30, v_f=v_f, dt=0.1, domain=3,
-                        step_slow=0.02, step_fast=0.1, seed=seed)
+                        step_slow=0.02, step_fast=0.1, seed=seed, collision_rate=50.0)
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +119,7 @@ def test_each_figure_writes_png_pdf_data_and_caption(name, results, tmp_path):
         text = assert_figure_files(tmp_path, stem)
         if name != "fig3":  # fig3 draws the middle v_f only; the run file is one of the slowest
             assert "seed 7" in text and "total time 30" in text  # read from the run file's config_toml
-        assert ("3 v_f groups" if name in ("fig4", "fig5", "scaling", "chi4") else "1 v_f group") in text
+        assert ("3 v_f groups" if name in ("fig4", "fig5", "scaling", "chi4", "chains") else "1 v_f group") in text
 
 
 @LAYOUT_IS_AN_ERROR

@@ -148,12 +148,14 @@ def _clusters(pos: np.ndarray, radius: np.ndarray, gap: float) -> np.ndarray:
 
 
 def on_chains(rate: np.ndarray, origins: Origins, radius: np.ndarray, *, quantile: float = 0.8, gap: float = 0.05,
-              min_size: int = 3, origin_stride: int = 8) -> tuple[np.ndarray, np.ndarray]:
+              min_size: int = 3, origin_stride: int = 8, only=None) -> tuple[np.ndarray, np.ndarray]:
     """(on [n_items] bool: the item sits on a chain; looked [n_items] bool: the item was looked
-    at, its origin one of every ``origin_stride``-th and its rate known); module docstring."""
+    at, its origin one of every ``origin_stride``-th (or of the origin indices ``only``) and its
+    rate known); module docstring."""
     on = np.zeros(origins.n_items, bool)
     looked = np.zeros(origins.n_items, bool)
-    for o in range(0, origins.n_t0, max(int(origin_stride), 1)):
+    picked = range(0, origins.n_t0, max(int(origin_stride), 1)) if only is None else only
+    for o in picked:
         a, b = int(origins.offsets[o]), int(origins.offsets[o + 1])
         idx = a + np.nonzero(np.isfinite(rate[a:b]))[0]
         if idx.size == 0:

@@ -452,8 +452,14 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
             for g in range(len(msd_mod.GROUPS)):
                 member = looked & ((bits >> g) & 1).astype(bool)
                 share[v, k, g] = on[member].mean() if member.any() else np.nan
+    # the map origin's disks (as /maps): their rate and whether they sit on a chain (the first criterion)
+    mid = prep.origins.n_t0 // 2
+    lo, hi = int(prep.origins.offsets[mid]), int(prep.origins.offsets[mid + 1])
+    on_map, _ = collisions_mod.on_chains(rate, prep.origins, radius, quantile=CHAIN_GRID[0][0], gap=CHAIN_GRID[0][1],
+                                         only=[mid])
     known = np.isfinite(rate)
     return {"window": window * dt, "window_frames": window, "l": cc.l, "C": cc.C, "C_err": cc.C_err,
+            "map_rate": rate[lo:hi].copy(), "map_on_chain": on_map[lo:hi].astype(np.int8),
             "null_samples": cc.null, "null_mean": cc.null_mean, "null_sd": cc.null_sd,
             "n_pairs": cc.n_pairs, "origin_stride": cc.origin_stride,
             "C_static_removed": cs.C, "C_static_removed_err": cs.C_err, "null_mean_static_removed": cs.null_mean,

@@ -33,7 +33,8 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
         null_mean_static_removed [nl] (both maps removed), chain_quantile, chain_gap [nc] (the
         chain criteria), on_chain_share, on_chain_share_static_removed [nc, n_groups] (the share
         of each group of attr groups on chains of frequent colliders by their rate, or by their
-        rate above its time-averaged map); attrs window, window_frames, origin_stride,
+        rate above its time-averaged map), map_rate, map_on_chain [N_A] (the /maps origin's disks:
+        their rate and chain membership by the first criterion); attrs window, window_frames, origin_stride,
         rate_mean, censored_fraction, groups (hopperhet.analysis.collisions)
 
 The summary is also written as JSON (non-finite numbers as null).

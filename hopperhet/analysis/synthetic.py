@@ -126,7 +126,8 @@ def with_flow(traj: Trajectory, speed: float, shear: float = 0.0) -> Trajectory:
 
 def channel_flow(n_disks: int = 1000, n_frames: int = 10_000, width: float = 25.0, height: float = 50.0,
                  v_f: float = 1.0, dt: float = 0.05, domain: float = 5.0, step_slow: float = 0.01,
-                 step_fast: float = 0.05, seed: int = 0, dtype=np.float64) -> Trajectory:
+                 step_fast: float = 0.05, seed: int = 0, dtype=np.float64,
+                 collision_rate: float | None = None) -> Trajectory:
     """Disks flowing down x in [0, width], y in [0, height] at speed ``v_f``, with fluctuations.
 
     Each disk adds a Gaussian random step per frame whose size is set by a mobility field
@@ -134,7 +135,9 @@ def channel_flow(n_disks: int = 1000, n_frames: int = 10_000, width: float = 25.
     persists while a disk crosses the channel).  x reflects at the walls (0.5, width - 0.5).
     A disk whose y falls below 0 is re-inserted (y += height, ``reinserted`` True).
     Positions only: velocities are left to finite differences.  Region (2, width - 2, 10,
-    height - 10).
+    height - 10).  ``collision_rate`` (per time unit) adds per-disk collision counts per frame,
+    Poisson with that mean in fast domains and twice it in slow ones (a drawn afterwards, from
+    its own generator: the positions do not change).
     """
     rng = np.random.default_rng(seed)
     pos = np.empty((n_frames, n_disks, 2), dtype=np.float64)
@@ -144,6 +147,7 @@ def channel_flow(n_disks: int = 1000, n_frames: int = 10_000, width: float = 25.
     n_dy = int(np.ceil(height / domain))
     field = rng.choice([step_slow, step_fast], size=(n_dx, n_dy))
     reinserted = np.zeros((n_frames, n_disks), bool)
+    slow_here = np.zeros((n_frames, n_disks), bool)
     lo, hi = 0.5, width - 0.5
     for f in range(n_frames):
         if f:
@@ -151,6 +155,7 @@ def channel_flow(n_disks: int = 1000, n_frames: int = 10_000, width: float = 25.
             ix = np.clip((x / domain).astype(int), 0, n_dx - 1)
             iy = (((y + shift) % height) / domain).astype(int) % n_dy
             s = field[ix, iy]
+            slow_here[f] = s == step_slow
             x = x + rng.normal(size=n_disks) * s
             y = y - v_f * dt + rng.normal(size=n_disks) * s
             x = np.where(x < lo, 2 * lo - x, x)
@@ -162,15 +167,20 @@ def channel_flow(n_disks: int = 1000, n_frames: int = 10_000, width: float = 25.
         pos[f, :, 1] = y
     times = dt * np.arange(n_frames)
     diam = np.where(np.arange(n_disks) % 2 == 0, 1.0, 1.2)
+    collisions = None
+    if collision_rate is not None:
+        mean = collision_rate * dt * np.where(slow_here, 2.0, 1.0)
+        collisions = np.random.default_rng([seed, 1]).poisson(mean).astype(np.int64)
     return Trajectory(positions=pos, times=times, reinserted=reinserted, diameters=diam,
-                      region=(2.0, width - 2.0, 10.0, height - 10.0), source="channel_flow")
+                      region=(2.0, width - 2.0, 10.0, height - 10.0), source="channel_flow", collisions=collisions)
 
 
 def write_h5md(traj: Trajectory, path, *, step_interval: int = 1) -> None:
     """Write ``traj`` as a minimal hopperhet H5MD 1.1 file (see the issue's layout).
 
-    position/velocity as time-dependent elements, present (i8) and reinsertions (i32, 0/1)
-    as observables, diameter, and ``/parameters/analysis_region`` when ``traj.region`` is set.
+    position/velocity as time-dependent elements, present (i8), reinsertions (i32, 0/1) and,
+    when the trajectory has them, collisions (i64) as observables, diameter, and
+    ``/parameters/analysis_region`` when ``traj.region`` is set.
     """
     from hopperhet.io.hdf5 import write_tree
 
@@ -187,6 +197,8 @@ def write_h5md(traj: Trajectory, path, *, step_interval: int = 1) -> None:
         datasets["particles/disks/diameter"] = traj.diameters
     element("observables/disks/present", traj.present_mask().astype(np.int8))
     element("observables/disks/reinsertions", traj.reinserted_mask().astype(np.int32))
+    if traj.collisions is not None:
+        element("observables/disks/collisions", traj.collisions)
     if traj.region is not None:
         datasets["parameters/analysis_region"] = np.asarray(traj.region, dtype=np.float64)
     attrs = {"h5md": {"version": np.array([1, 1], dtype=np.int32)},

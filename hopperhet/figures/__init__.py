@@ -14,6 +14,7 @@ drawn, what is missing, the runs' scene, seeds, run length and v_f, the versions
 ``fig5``   MSD: fits at the fastest / slowest v_f; all, fast, slow disks with P(tau_R^c)
 ``scaling`` <tau_R^c> v_f against v_f
 ``chi4``   chi_4(t) of the self-overlap per probe length a (not in the paper)
+``chains`` collision-rate and tau_R^c maps with chains, and C(l) per v_f (not in the paper)
 =========  ==========================================================================
 
 The movie (:func:`hopperhet.figures.movie.make_movie`) needs a run file as well and is not
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 from ..analysis.results import AnalysisResult
+from .chains import make_chains
 from .chi4 import make_chi4
 from .common import FIGURE_SUFFIXES, VF_TOLERANCE, VfGroup, figure_paths, group_by_vf
 from .correlation import make_fig4
@@ -46,12 +48,13 @@ FIGURES: dict[str, FigureFunction] = {
     "fig5": make_fig5,
     "scaling": make_scaling,
     "chi4": make_chi4,
+    "chains": make_chains,
 }
 
 #: Figure name -> the stems of the files it writes (each with :data:`FIGURE_SUFFIXES`).
 OUTPUT_STEMS: dict[str, tuple[str, ...]] = {
     "fig1": ("fig1", "fig1_colour"), "fig2": ("fig2",), "fig3": ("fig3",), "fig4": ("fig4",), "fig5": ("fig5",),
-    "scaling": ("scaling",), "chi4": ("chi4",),
+    "scaling": ("scaling",), "chi4": ("chi4",), "chains": ("chains",),
 }
 
 
