@@ -100,8 +100,8 @@ def figure(rows: list[dict], stem: Path) -> list[Path]:
         ax.set_xlabel("width of region A ($d_s$)")
     axes[2].legend(fontsize=7, frameon=False)
     caption = ("xi* and r_c against the width of the analysis region A (issue 17, item 4). Each point is one "
-               "run with its jackknife error; circles: width-scaled channels (W = 20, 40, 80 for N = 1000, 2000, "
-               "4000), squares: a run scaled in height. Open markers in the middle and right panels: r_c is not a "
+               "run with its jackknife error; circles: regions at most 3 times as tall as wide (the channels scaled in "
+               "width, and N = 4000 at W = 40, scaled in width and height), squares: runs scaled in height only. Open markers in the middle and right panels: r_c is not a "
                "measured peak (r_c_valid false) and the value is a bound at the last r where c(r) <= c_max. "
                "Runs: " + "; ".join(f"N = {r['n']}, W = {r['width']:g}, D = {r['opening']:g}, T = {r['total_time']:g}, "
                                     f"v_f = {r['v_f']:.2f}" for r in rows) + ".")
