@@ -23,7 +23,8 @@ _OPTION_NAMES = {"r_grid": "--r-grid", "l_grid": "--l-grid", "region": "--region
                  "box": "--box", "c_max": "--c-max", "null_samples": "--null-samples", "null_seed": "--null-seed",
                  "null_origin_stride": "--null-origin-stride",
                  "subtract_static": "--subtract-static", "static_cell": "--static-cell",
-                 "region_margin": "--region-margin", "chi4_a": "--chi4-a"}
+                 "region_margin": "--region-margin", "chi4_a": "--chi4-a",
+                 "collision_window": "--collision-window"}
 
 
 def analyze(
@@ -65,6 +66,9 @@ def analyze(
     stride: int = typer.Option(10, "--stride", help="Time origins every STRIDE frames (>= 1)."),
     chi4_a: str = typer.Option("0.1,0.45,1", "--chi4-a", metavar="A[,A...]",
                                help="Probe lengths of the self-overlap and chi_4(t) ('' for none)."),
+    collision_window: Optional[float] = typer.Option(None, "--collision-window", metavar="T",
+                                                     help="Window (time units) of the per-disk collision rate "
+                                                          "(default: <tau_R^c> of the run)."),
     origin_end_margin: float = typer.Option(0.0, "--origin-end-margin", metavar="T",
                                             help="No time origin in the last T time units (default 0, the paper's "
                                                  "rule; end-of-record censoring biases tau_R low there)."),
@@ -94,7 +98,7 @@ def analyze(
                                     follow_margin=follow_margin, box=box, c_max=c_max, null_samples=null_samples,
                                     null_seed=null_seed, null_origin_stride=null_origin_stride,
                                     subtract_static=subtract_static, static_cell=static_cell,
-                                    chi4_a=_lengths(chi4_a, "--chi4-a")))
+                                    chi4_a=_lengths(chi4_a, "--chi4-a"), collision_window=collision_window))
 
     from hopperhet.analysis import AnalysisError, TrajectoryError, load_trajectory, run_analysis
     from hopperhet.analysis.results import save_results, summary_json, write_summary

@@ -73,6 +73,9 @@ def test_existing_output_is_refused_and_untouched(run_file, tmp_path):
     (["--null-samples", "-1"], "--null-samples"),
     (["--null-origin-stride", "0"], "--null-origin-stride"),
     (["--static-cell", "0"], "--static-cell"),
+    (["--chi4-a", "0.4,-1"], "--chi4-a"),
+    (["--chi4-a", "big"], "--chi4-a"),
+    (["--collision-window", "0"], "--collision-window"),
 ])
 def test_bad_options_exit_2_and_name_the_option(run_file, tmp_path, args, option):
     out = tmp_path / "bad.h5"
