@@ -115,6 +115,9 @@ def test_chi4_of_each_probe_length(result):
         if np.isfinite(c["t_star"][k]):
             m = int(np.flatnonzero(c["lag_time"] == c["t_star"][k])[0])
             assert c["censored"][m] <= c["c_max"] and c["chi4_star"][k] == c["chi4"][k, m]
+    peaked = np.isfinite(c["t_star"])  # the overlap field at t* has a length, and a null below it
+    assert peaked.any() and np.all(np.isfinite(c["xi4"][peaked]) & (c["xi4_null"][peaked] > 0))
+    np.testing.assert_allclose(c["xi4_excess"], c["xi4"] - c["xi4_null"])
     none = run_analysis(planted_domains(side=12, domain=4, n_frames=100, seed=7),
                         AnalysisSettings(stride=10, r_grid=(0.05, 0.5, 0.05), chi4_a=()))
     assert none.chi4 is None

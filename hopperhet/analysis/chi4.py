@@ -23,6 +23,10 @@ biased low where the origins are few independent stretches of the record: by abo
 independent walkers at a lag of a third of a 400-frame record sampled every 7 frames, by a
 few per cent at lags of a tenth of it (tests/test_analysis_chi4.py).
 
+Its length: the analysis coarse-grains the overlap field q_i(t0, t*) at the peak like tau_R
+(the same boxes, m2(l), xi_4 = the integral of m2 over l, its permutation null and the excess
+xi_4 - xi_4,null, on every m-th origin as the null's samples), so that xi_4 stands beside xi*.
+
 The Taichi kernel walks each item forward once, parallel over items, each writing only its
 own row, so the result does not depend on the thread count.
 """

@@ -258,7 +258,7 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
     tau_c_items = mob.pop("tau_c_items")
 
     report.stage("chi4")
-    chi4 = _chi4(traj, prep, settings) if settings.chi4_a else None
+    chi4 = _chi4(traj, prep, settings, l_values) if settings.chi4_a else None
     chains = None
     if traj.collisions is not None:
         chains = _collision_correlation(traj, prep, settings, tau_c_items, mob["tau_c_mean"], mob["t_cross"],
@@ -397,18 +397,37 @@ def _lag_grid(origins: Origins, settings: AnalysisSettings) -> np.ndarray:
     return msd_mod.lag_frames(max_lag, settings.msd_points_per_decade)
 
 
-def _chi4(traj: Trajectory, prep: Prepared, settings: AnalysisSettings) -> dict:
-    """Q(t) and chi_4(t) at each probe length of ``settings.chi4_a`` (AnalysisResult.chi4)."""
+def _chi4(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, l_values: np.ndarray) -> dict:
+    """Q(t) and chi_4(t) at each probe length of ``settings.chi4_a``, and the length of the
+    overlap field at chi_4's peak (AnalysisResult.chi4)."""
     origins = prep.origins
     lags = _lag_grid(origins, settings)
     q = chi4_mod.self_overlap(prep.steps, origins, settings.chi4_a, lags)
     rows = [chi4_mod.chi4(q[:, b], origins, traj.times, lags, a, c_max=settings.c_max, n_blocks=settings.n_blocks)
             for b, a in enumerate(settings.chi4_a)]
     stack = lambda name: np.array([getattr(c, name) for c in rows], dtype=np.float64)  # noqa: E731
+    xi4 = np.full((4, len(rows)), np.nan)  # xi4, its error, xi4_null, the excess's error
+    sub, _, items = null.subset_origins(origins, settings.null_origin_stride)
+    blocks, n_blocks = block_of_origin(sub.n_t0, settings.n_blocks)
+    for b, row in enumerate(rows):
+        if row.peak < 0 or sub.n_items == 0:
+            continue
+        # the overlap field at t* coarse-grained like tau_R (every m-th origin, as the null's samples):
+        # xi_4 = integral of its m2(l) over l, beside its permutation null
+        field = q[items, b, row.peak].astype(np.float64)[:, None]
+        field[field < 0] = np.nan
+        known = np.isfinite(field[:, 0]).astype(np.int32)
+        sums = coarse.coarse_sums(field, known, relaxation.mean_per_origin(field, sub), sub, l_values, blocks,
+                                  n_blocks, box=settings.box, region=prep.region, histograms=False,
+                                  chunk_items=settings.chunk_items)
+        errors = jackknife(sums, np.array([row.a]), l_values, np.array([True]))
+        xi4[:, b] = (coarse.xi_of_r(sums.m2(), l_values)[0], errors.xi[0],
+                     coarse.xi_of_r(sums.m2(null=True), l_values)[0], errors.xi_excess[0])
     return {"a": np.asarray(settings.chi4_a, dtype=np.float64), "lag": lags.astype(np.int64),
             "lag_time": rows[0].lag_time, "censored": rows[0].censored, "Q": stack("Q"), "chi4": stack("chi4"),
             "chi4_err": stack("chi4_err"), "t_star": stack("t_star"), "chi4_star": stack("chi4_star"),
-            "c_max": float(settings.c_max)}
+            "xi4": xi4[0], "xi4_err": xi4[1], "xi4_null": xi4[2], "xi4_excess": xi4[0] - xi4[2],
+            "xi4_excess_err": xi4[3], "c_max": float(settings.c_max)}
 
 
 #: (quantile, contact gap) of the chain criteria reported, the first the reference

@@ -27,7 +27,9 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
         hh_slow, hh_fast; attrs t_cross, exponent_short, exponent_long, window_short [2],
         window_long [2]
     /chi4 (unless no probe length was asked): a [na], lag [nlag] (frames), lag_time [nlag],
-        censored [nlag], Q, chi4, chi4_err [na, nlag], t_star, chi4_star [na]; attr c_max
+        censored [nlag], Q, chi4, chi4_err [na, nlag], t_star, chi4_star [na], and the overlap
+        field at t* coarse-graining like tau_R: xi4, xi4_err, xi4_null, xi4_excess, xi4_excess_err
+        [na] (NaN without a peak); attr c_max
     /collisions (records with per-disk collision counts): l [nl], C, C_err, null_mean, null_sd,
         n_pairs [nl], null_samples [K, nl], C_static_removed, C_static_removed_err,
         null_mean_static_removed [nl] (both maps removed), chain_quantile, chain_gap [nc] (the
