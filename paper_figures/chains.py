@@ -31,7 +31,8 @@ def measure(path: Path) -> dict:
     if res.collisions is not None:
         row["collisions"] = {k: res.collisions[k] for k in COLLISION_KEYS}
     if res.chi4 is not None:
-        row["chi4"] = {k: res.chi4[k] for k in ("a", "t_star", "chi4_star", "c_max")}
+        row["chi4"] = {k: res.chi4[k] for k in ("a", "t_star", "chi4_star", "c_max", "xi4", "xi4_err", "xi4_null",
+                                                "xi4_excess", "xi4_excess_err")}
     return row
 
 
