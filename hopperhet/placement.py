@@ -162,7 +162,9 @@ def _fill_band(n: int, d: float, width: float, y_lo: float, y_hi: float) -> tupl
     sites, a = lattice(0.0)
     if not a >= d * 1.001:
         return None
-    jitter = 0.9 * (a - d) / (2.0 * math.sqrt(2.0))
+    # the margins d/2 + jitter must leave a span on both axes (a loose lattice of few disks
+    # would otherwise jitter them past the walls)
+    jitter = min(0.9 * (a - d) / (2.0 * math.sqrt(2.0)), 0.5 * (min(width, y_hi - y_lo) - d))
     for _ in range(60):  # the margins take the jitter from the span: shrink it until the lattice keeps it
         sites_j, a_j = lattice(jitter)
         if a_j - 2.0 * math.sqrt(2.0) * jitter >= d * (1.0 + 1e-9):

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hopperhet.config import ConfigError, SimulationConfig
@@ -24,6 +24,7 @@ def _gaps(pos, diameter, width, height):
 @settings(max_examples=60, deadline=None)
 @given(n=st.integers(1, 400), width=st.floats(2.0, 60.0), phi=st.floats(0.05, 0.9),
        fraction_small=st.sampled_from([0.0, 0.5, 1.0]), seed=st.integers(0, 2**31))
+@example(n=2, width=7.0, phi=0.125, fraction_small=1.0, seed=0)  # two disks in a thin box: jitter past the floor
 def test_fill_box_places_apart_and_inside_or_refuses(n, width, phi, fraction_small, seed):
     _, diameter = species_and_diameters(n, 1.0, 1.2, fraction_small, seed)
     height = float(np.sum(np.pi * diameter**2 / 4.0)) / (phi * width)
