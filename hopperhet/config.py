@@ -188,8 +188,9 @@ class Box:
     ``width = 0`` (the default) makes the box square, sqrt(disk area / area_fraction) wide, so
     that any number of disks has a box they fit in.  ``height = 0`` (the default) makes the box
     just tall enough to hold the disks at ``area_fraction``, exactly; a taller box holds them
-    at exactly that fraction in its lower part.  A fraction no lattice can place the disks at in that width is refused (mixed
-    species reach about 0.76, layered ones about 0.85 in a box of a thousand disks).
+    at exactly that fraction in its lower part.  A fraction no lattice can place the disks at
+    in that width is refused (mixed species reach about 0.76, layered ones about 0.85 in a box
+    of a thousand disks).
     Initial velocities are Gaussian with standard deviation ``initial_speed`` per component.
     """
 

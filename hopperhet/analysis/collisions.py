@@ -20,7 +20,7 @@ fluctuations about each origin's mean.  C < 0 means fast-relaxing (small tau_R^c
 collide more.  Its null: the rates permuted among the known items of each origin (positions
 and censoring kept, :func:`hopperhet.analysis.null.shuffled_tau`), K samples; its error: a
 jackknife over blocks of consecutive origins.  A static pattern (the hopper's mobility
-gradient across the channel) correlates the two fields with no dynamics at all, so the
+gradients, with depth and across the channel) correlates the two fields with no dynamics, so the
 analysis also reports C(l) after removing each field's time-averaged map
 (:mod:`hopperhet.analysis.static`).
 
