@@ -361,23 +361,13 @@ def _action(config: SimulationConfig, path: Path) -> tuple[str, float | None]:
                             f"move it away or choose another output folder")
 
 
-def _flat(config: SimulationConfig) -> dict:
-    out = {}
-    for section, values in config.to_dict().items():
-        if isinstance(values, dict):
-            out.update({f"{section}.{k}": v for k, v in values.items()})
-        else:
-            out[section] = values
-    return out
-
-
 def _differences(a: SimulationConfig, b: SimulationConfig) -> list[str]:
     fa, fb = a.run_identity(), b.run_identity()
     return [k for k in fa if fa[k] != fb.get(k)]
 
 
 def _get(config: SimulationConfig, key: str):
-    return _flat(config)[key]
+    return config.run_identity().get(key)
 
 
 # --------------------------------------------------------------------------- backends

@@ -107,9 +107,8 @@ def cross_correlation(rate: np.ndarray, tau_c: np.ndarray, origins: Origins, l_v
     l_values = np.asarray(l_values, dtype=np.float64)
     picked = np.arange(0, origins.n_t0, max(int(origin_stride), 1))
     rates = [np.asarray(rate, dtype=np.float64)]
-    for s in range(int(null_samples)):
-        known = np.isfinite(rate).astype(np.int32)
-        rates.append(shuffled_tau(np.asarray(rate, dtype=np.float64)[:, None], known, origins, seed, s)[:, 0])
+    known = np.isfinite(rates[0]).astype(np.int32)
+    rates += [shuffled_tau(rates[0][:, None], known, origins, seed, s)[:, 0] for s in range(int(null_samples))]
     per = np.zeros((len(rates), len(picked), 4, l_values.size))
     for j, o in enumerate(picked):
         y = _coarse(np.asarray(tau_c, dtype=np.float64), origins, l_values, int(o), box, region)
