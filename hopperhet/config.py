@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields
 from typing import Any
 
 SCENES = ("hopper", "box")
+#: The box scene's choices of periodic directions (Box.periodic).
+BOX_PERIODIC = ("none", "x", "xy")
 
 #: Parameters that the paper leaves open; their defaults are this project's assumptions.
 ASSUMED = {
@@ -56,7 +58,7 @@ UNITS = {
     "collisions.mu": "1", "collisions.mu_wall": "1", "collisions.wall_normal_restitution": "1",
     "collisions.v_cut": "sqrt(g d_s)", "collisions.v_min_wall": "sqrt(g d_s)", "collisions.v_min_pair": "sqrt(g d_s)",
     "box.width": "d_s", "box.height": "d_s", "box.area_fraction": "1", "box.gravity": "g",
-    "box.initial_speed": "sqrt(g d_s)",
+    "box.initial_speed": "sqrt(g d_s)", "box.periodic": "-",
     "hopper.width": "d_s", "hopper.opening": "d_s", "hopper.funnel_angle": "degrees", "hopper.p_reflect": "1",
     "hopper.gravity": "g", "hopper.insert_height": "d_s", "hopper.insert_band": "d_max",
     "hopper.keep_exit_velocity": "-", "hopper.initial_packing": "1", "hopper.clog_time": "sqrt(d_s/g)",
@@ -192,6 +194,9 @@ class Box:
     in that width is refused (mixed species reach about 0.76, layered ones about 0.85 in a box
     of a thousand disks).
     Initial velocities are Gaussian with standard deviation ``initial_speed`` per component.
+    ``periodic``: the directions without walls, where a disk leaving one side enters the other
+    ("none", "x" or "xy"; "xy" only without gravity, which has no floor to stand on then).  A
+    periodic direction must be at least three largest diameters long.
     """
 
     width: float = 0.0
@@ -199,6 +204,7 @@ class Box:
     area_fraction: float = 0.7
     gravity: float = 1.0
     initial_speed: float = 1.0
+    periodic: str = "none"
 
     def __post_init__(self):
         _coerce_floats(self)
@@ -208,6 +214,17 @@ class Box:
         _check_range("box.area_fraction", self.area_fraction, 0.0, 0.9, lo_open=True)
         _check_range("box.gravity", self.gravity, 0.0, 1e3)
         _check_range("box.initial_speed", self.initial_speed, 0.0, 1e6)
+        ALLOWED.setdefault("box.periodic", f"one of {', '.join(BOX_PERIODIC)} (xy only with box.gravity = 0)")
+        if self.periodic not in BOX_PERIODIC:
+            raise ConfigError("box.periodic", self.periodic, f"one of {', '.join(BOX_PERIODIC)}")
+        if self.periodic == "xy" and self.gravity != 0.0:
+            raise ConfigError("box.periodic", self.periodic, f"none or x while box.gravity = {self.gravity:g} "
+                              "(a box periodic along gravity has no floor); set box.gravity=0 for xy")
+
+    @property
+    def periodic_axes(self) -> tuple[bool, bool]:
+        """(x, y): whether each direction is periodic."""
+        return ("x" in self.periodic, "y" in self.periodic)
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,10 @@ class SceneGeometry:
 
     Cells in the outermost rows and columns extend to infinity, so a disk that strays
     beyond [lo, hi] by round-off (or flies above the grid) stays in the grid.
+
+    ``periodic`` (x, y): a periodic direction has no walls; [lo, hi] along it is one period,
+    and a centre leaving it through one side enters through the other
+    (:meth:`period` gives the lengths).
     """
 
     walls: tuple[Wall, ...]
@@ -52,6 +56,11 @@ class SceneGeometry:
     lo: tuple[float, float]
     hi: tuple[float, float]
     outlet: Outlet | None = None
+    periodic: tuple[bool, bool] = (False, False)
+
+    def period(self) -> tuple[float, float]:
+        """Length of each periodic direction (0 for a direction that is not periodic)."""
+        return tuple(float(self.hi[k] - self.lo[k]) if self.periodic[k] else 0.0 for k in range(2))
 
     def inside(self, xy: np.ndarray, radius: np.ndarray | float = 0.0) -> np.ndarray:
         """True where a disk of ``radius`` at ``xy`` [n, 2] is clear of every wall and corner."""
@@ -70,15 +79,14 @@ class SceneGeometry:
         return ok
 
 
-def box_geometry(width: float, height: float) -> SceneGeometry:
-    """Closed rectangle [0, width] x [0, height]."""
-    walls = (
-        Wall((0.0, 0.0), (0.0, 1.0)),
-        Wall((0.0, height), (0.0, -1.0)),
-        Wall((0.0, 0.0), (1.0, 0.0)),
-        Wall((width, 0.0), (-1.0, 0.0)),
-    )
-    return SceneGeometry(walls=walls, corners=(), lo=(0.0, 0.0), hi=(width, height))
+def box_geometry(width: float, height: float, periodic: tuple[bool, bool] = (False, False)) -> SceneGeometry:
+    """Rectangle [0, width] x [0, height]: walls on every side but the ``periodic`` (x, y) ones."""
+    walls = ()
+    if not periodic[1]:
+        walls += (Wall((0.0, 0.0), (0.0, 1.0)), Wall((0.0, height), (0.0, -1.0)))
+    if not periodic[0]:
+        walls += (Wall((0.0, 0.0), (1.0, 0.0)), Wall((width, 0.0), (-1.0, 0.0)))
+    return SceneGeometry(walls=walls, corners=(), lo=(0.0, 0.0), hi=(width, height), periodic=tuple(periodic))
 
 
 def funnel_height(width: float, opening: float, angle_deg: float) -> float:

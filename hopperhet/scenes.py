@@ -13,6 +13,7 @@ import numpy as np
 
 from hopperhet import rng
 from hopperhet.config import ConfigError, SimulationConfig
+from hopperhet.engine.boundary import MIN_PERIODIC_CELLS
 from hopperhet.engine.engine import EngineSpec
 from hopperhet.geometry import SceneGeometry, box_geometry, funnel_height, hopper_geometry
 from hopperhet.placement import fill_box, place_disks, species_and_diameters
@@ -78,6 +79,14 @@ def _box(config: SimulationConfig, diameter: np.ndarray):
         raise ConfigError("box.height", b.height, f"at least {fill:.6g} (the height that holds {len(diameter)} disks "
                                                   f"at area fraction {b.area_fraction:g} in a {b.width:g}-wide box), "
                                                   "or 0 for that height")
+    periodic = b.periodic_axes
+    d_max = float(np.max(diameter, initial=0.0))
+    for axis, key, extent in ((0, "box.width", b.width), (1, "box.height", height)):
+        if periodic[axis] and extent < MIN_PERIODIC_CELLS * d_max * (1.0 + 1e-9):
+            raise ConfigError(key, getattr(config.box, key[4:]),
+                              f"a length of at least {MIN_PERIODIC_CELLS} largest diameters "
+                              f"({MIN_PERIODIC_CELLS * d_max * (1.0 + 1e-9):.6g} d_s) along a periodic direction "
+                              f"(this box is {extent:g} long there)")
     if b.height > 0.0:
         fill = min(max(fill, float(np.max(diameter, initial=0.0))), height)
     try:
@@ -86,7 +95,7 @@ def _box(config: SimulationConfig, diameter: np.ndarray):
         raise ConfigError("box.area_fraction", b.area_fraction,
                           f"an area fraction these disks can be placed at in a {b.width:g}-wide box ({exc}); "
                           "lower it, or change box.width or particles.n") from None
-    geometry = box_geometry(b.width, height)
+    geometry = box_geometry(b.width, height, periodic)
     return geometry, pos, _initial_velocities(len(diameter), b.initial_speed, config.run.seed)
 
 

@@ -15,9 +15,9 @@ import taichi as ti
 from hopperhet.engine import events as ev
 
 
-def build(e, fail) -> SimpleNamespace:
+def build(e, fail, bnd) -> SimpleNamespace:
     """cell_of, block_cell, cell_insert (``fail`` with ERR_CELL_OVERFLOW when the cell is full),
-    cell_remove over engine ``e``'s fields."""
+    cell_remove over engine ``e``'s fields; ``bnd``: the periodic rules of :mod:`.boundary`."""
     STRIDE = e.STRIDE
     par, dims = e.par, e.dims
     cell_count, cell_list, disk_cell, disk_slot = e.cell_count, e.cell_list, e.disk_cell, e.disk_slot
@@ -32,13 +32,10 @@ def build(e, fail) -> SimpleNamespace:
 
     @ti.func
     def block_cell(c, m):
-        """Cell m (0..8, rows from the bottom) of the 3 x 3 block around cell c; -1 off the grid."""
-        nx = c % STRIDE + m % 3 - 1
-        ny = c // STRIDE + m // 3 - 1
-        cc = -1
-        if 0 <= nx < dims.ncx[None] and 0 <= ny < dims.ncy[None]:
-            cc = ny * STRIDE + nx
-        return cc
+        """Cell m (0..8, rows from the bottom) of the 3 x 3 block around cell c; -1 off the grid
+        (the block wraps along a periodic direction: its partners' image shift is
+        ``bnd.shift(c % STRIDE + m % 3 - 1, c // STRIDE + m // 3 - 1)``)."""
+        return bnd.neighbour(c % STRIDE + m % 3 - 1, c // STRIDE + m // 3 - 1)
 
     @ti.func
     def cell_insert(i, c):

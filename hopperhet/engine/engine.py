@@ -30,7 +30,8 @@ SERIAL_SYNC_MAX_N disks, where a parallel launch costs more than the work): the 
 makes every synchronisation an exact restart point.
 
 Scene features are compile-time (``ti.static``): no gravity arithmetic without gravity, no
-inelastic branch when every restitution is 1, no corner or outlet code where there is none.
+inelastic branch when every restitution is 1, no corner, outlet or periodic-image code where
+there is none.
 """
 
 import math
@@ -42,6 +43,7 @@ import taichi as ti
 
 from hopperhet import rng
 from hopperhet.errors import SimulationError
+from hopperhet.engine import boundary
 from hopperhet.engine import events as ev
 from hopperhet.geometry import SceneGeometry
 
@@ -65,6 +67,7 @@ RUNTIME_PARAMETERS = (
     "horizon",           # how far ahead a corner contact is searched (time units)
     "v_min_wall",        # a disk leaves a wall at least this fast (resting-contact guard)
     "v_min_pair",        # a colliding pair separates at least this fast (sub-ulp contact guard)
+    "period_x", "period_y",  # lengths of the periodic directions (the grid's extent; 0 if not periodic)
 )
 
 
@@ -89,6 +92,8 @@ class Features:
     n_walls: int
     n_corners: int
     outlet: bool
+    periodic_x: bool = False
+    periodic_y: bool = False
 
 
 @dataclass(frozen=True)
@@ -125,9 +130,10 @@ class EngineSpec:
         inel = self.inelastic
         if inel is None:
             inel = not (self.mu == 1.0 and self.mu_wall == 1.0 and self.wall_normal_restitution == 1.0)
-        if self.general:
-            return Features(True, True, len(g.walls), len(g.corners), g.outlet is not None)
-        return Features(self.gravity != 0.0, bool(inel), len(g.walls), len(g.corners), g.outlet is not None)
+        px, py = (bool(p) for p in g.periodic)
+        if self.general:  # every feature compiled in; periodicity is the scene's physics, not a feature to add
+            return Features(True, True, len(g.walls), len(g.corners), g.outlet is not None, px, py)
+        return Features(self.gravity != 0.0, bool(inel), len(g.walls), len(g.corners), g.outlet is not None, px, py)
 
 
 def packing_capacity(cell_w: float, cell_h: float, d_min: float) -> int:
@@ -201,6 +207,10 @@ class EventEngine:
         width, height = g.hi[0] - g.lo[0], g.hi[1] - g.lo[1]
         ncx = max(1, int(math.floor(width / (d_max * (1.0 + 1e-9)))))
         ncy = max(1, int(math.floor(height / (d_max * (1.0 + 1e-9)))))
+        for axis, cells, extent in (("x", ncx, width), ("y", ncy, height)):
+            if g.periodic["xy".index(axis)] and cells < boundary.MIN_PERIODIC_CELLS:
+                raise ValueError(f"a periodic direction must hold at least {boundary.MIN_PERIODIC_CELLS} cells "
+                                 f"of the largest diameter {d_max:g}: {axis} is {extent:g} long")
         cell_w, cell_h = width / ncx, height / ncy
         cap = int(spec.cell_capacity) or packing_capacity(cell_w, cell_h, 2.0 * float(np.min(spec.radius)))
         return dict(n=n, ncx=ncx, ncy=ncy, cell_w=cell_w, cell_h=cell_h, cap=cap)
@@ -310,7 +320,8 @@ class EventEngine:
         values = dict(gravity=s.gravity, mu=s.mu, mu_wall=s.mu_wall, wall_restitution=s.wall_normal_restitution,
                       v_cut=s.v_cut, p_reflect=s.p_reflect, insert_height=s.insert_height, lo_x=g.lo[0],
                       lo_y=g.lo[1], cell_w=self.cell_w, cell_h=self.cell_h, surface=g.hi[1], half_opening=0.0,
-                      outlet_y=0.0, horizon=1e3, v_min_wall=s.v_min_wall, v_min_pair=s.v_min_pair)
+                      outlet_y=0.0, horizon=1e3, v_min_wall=s.v_min_wall, v_min_pair=s.v_min_pair,
+                      period_x=g.period()[0], period_y=g.period()[1])
         if g.outlet is not None:
             values.update(half_opening=0.5 * (g.outlet.x1 - g.outlet.x0), outlet_y=g.outlet.y)
         for name in RUNTIME_PARAMETERS:

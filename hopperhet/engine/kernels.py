@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 import taichi as ti
 
-from hopperhet.engine import calendar, cells, dynamics
+from hopperhet.engine import boundary, calendar, cells, dynamics
 from hopperhet.engine import events as ev
 from hopperhet.engine.events import cell, corner, outlet, pair, wall
 from hopperhet.engine.roots import INF
@@ -46,13 +46,15 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
             status[3] = kind
 
     core = SimpleNamespace(fail=fail, **vars(dynamics.build(e)))
-    core.__dict__.update(vars(cells.build(e, fail)))
+    core.bnd = boundary.build(e)
+    core.__dict__.update(vars(cells.build(e, fail, core.bnd)))
     cal = calendar.build(e)
     crossing, walls, corners, pairs = cell.build(e, core), wall.build(e, core), corner.build(e, core), pair.build(e, core)
     exits = outlet.build(e, core) if OUTLET else None
     position_at, velocity_at, advance, grav = core.position_at, core.velocity_at, core.advance, core.grav
     cell_of, block_cell, cell_insert = core.cell_of, core.block_cell, core.cell_insert
     settle, tree_update = cal.settle, cal.tree_update
+    image = core.bnd.image
 
     @ti.func
     def predict(i, t):
@@ -208,7 +210,7 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
                         for s in range(cell_count[cc]):
                             j = cell_list[cc, s]
                             if j > i:
-                                ti.atomic_max(scan[0], radius[i] + radius[j] - (p - pos[j]).norm())
+                                ti.atomic_max(scan[0], radius[i] + radius[j] - image(p - pos[j]).norm())
                 for w in ti.static(range(NW)):
                     dw = wall_n[w].dot(p - wall_p[w])
                     if wall_b[w] == 0 or (p - wall_p[w]).dot(wall_u[w]) >= 0.0:

@@ -5,6 +5,9 @@ predict: the first time the centre reaches an edge of its cell that has a neighb
 2 -y, 3 +y).  It is predicted first: its time bounds how far the disk can travel, which
 prunes the walls, corners and the outlet.
 apply: the disk moved to the neighbouring cell's list (no advance: its parabola is unchanged).
+Along a periodic direction the first and last cells are neighbours: a centre crossing the
+grid's edge enters the cell on the other side and its position moves by the period
+(:mod:`..boundary`).
 
 Invariant: every present disk is listed in the cell that holds its centre (:mod:`..cells`).
 """
@@ -19,6 +22,8 @@ from hopperhet.engine.roots import INF
 
 def build(e, core) -> SimpleNamespace:
     STRIDE = e.STRIDE
+    PX, PY = e.features.periodic_x, e.features.periodic_y
+    bnd = core.bnd
     par, dims, disk_cell, counts = e.par, e.dims, e.disk_cell, e.counts
     cell_insert, cell_remove = core.cell_insert, core.cell_remove
     vec2 = ti.types.vector(2, ti.f64)
@@ -28,13 +33,16 @@ def build(e, core) -> SimpleNamespace:
         """``cand`` improved by the exit from cell (cx, cy) through an edge with a neighbour."""
         lo = vec2(-INF, -INF)
         hi = vec2(INF, INF)
-        if cx > 0:
+        # an edge has a neighbour unless it is the grid's own, which along a periodic
+        # direction has one too (the first and last cells): edge = 0 there, else 1
+        ex, ey = ti.static(0 if PX else 1, 0 if PY else 1)
+        if cx >= ex:
             lo[0] = par.lo_x[None] + cx * par.cell_w[None]
-        if cx < dims.ncx[None] - 1:
+        if cx < dims.ncx[None] - ex:
             hi[0] = par.lo_x[None] + (cx + 1) * par.cell_w[None]
-        if cy > 0:
+        if cy >= ey:
             lo[1] = par.lo_y[None] + cy * par.cell_h[None]
-        if cy < dims.ncy[None] - 1:
+        if cy < dims.ncy[None] - ey:
             hi[1] = par.lo_y[None] + (cy + 1) * par.cell_h[None]
         ce = cell_exit_time(r, v, lo, hi, G)
         if ce[0] < cand.time:
@@ -57,6 +65,9 @@ def build(e, core) -> SimpleNamespace:
             cy -= 1
         else:
             cy += 1
+        if ti.static(PX or PY):  # across a periodic edge: into the first or last cell, moved by the period
+            w = bnd.wrap(i, cx, cy)
+            cx, cy = w[0], w[1]
         cell_remove(i)
         cell_insert(i, cy * STRIDE + cx)
         counts[ev.CELL] += 1

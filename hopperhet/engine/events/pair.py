@@ -2,7 +2,9 @@
 
 predict: the earliest contact with any disk of the 3 x 3 cell block (gravity cancels in the
 relative motion, so the contact is the smaller root of |dr + dv t|^2 = (R_i + R_j)^2:
-:func:`~hopperhet.engine.prediction.pair_contact_time`), pruned by the best time so far.
+:func:`~hopperhet.engine.prediction.pair_contact_time`), pruned by the best time so far;
+along a periodic direction the block wraps and dr is taken to the partner's image
+(:mod:`..boundary`).
 apply: both disks advanced to the contact, their velocities from
 :func:`~hopperhet.engine.collision.pair_velocities` (normal restitution, Coulomb friction).
 
@@ -22,6 +24,8 @@ from hopperhet.engine.prediction import pair_contact_time
 def build(e, core) -> SimpleNamespace:
     INEL = e.features.inelastic
     STRIDE = e.STRIDE
+    PERIODIC = e.features.periodic_x or e.features.periodic_y
+    bnd = core.bnd
     pos, vel, radius, mass, par, dims = e.pos, e.vel, e.radius, e.mass, e.par, e.dims
     ncoll, coll_since, ev_pcount = e.ncoll, e.coll_since, e.ev_pcount
     cell_count, cell_list = e.cell_count, e.cell_list
@@ -30,34 +34,46 @@ def build(e, core) -> SimpleNamespace:
     vec2 = ti.types.vector(2, ti.f64)
 
     @ti.func
+    def scan_cell(i, t, r, v, R, cc, cand):
+        """``cand`` improved by disk i's (at r, v) earliest contact with a disk of cell cc."""
+        for s in range(cell_count[cc]):
+            j = cell_list[cc, s]
+            dr = r - position_at(j, t)
+            dv = v - velocity_at(j, t)
+            b = dr.dot(dv)
+            sigma = R + radius[j]
+            # an approaching pair (b < 0) collides no sooner than C / (-2b)
+            # (C = |dr|^2 - sigma^2): skip those that cannot win.  One branch,
+            # rarely taken, instead of a 50:50 one on b < 0: for b >= 0 the test
+            # fails unless C <= 0 (a receding round-off overlap), and then
+            # pair_contact_time is inf, so the same events win
+            if (j != i) & (dr.dot(dr) - sigma * sigma < -2.0 * b * cand.time):
+                tp = pair_contact_time(dr, dv, sigma)
+                if tp < cand.time:
+                    cand.time = tp
+                    cand.kind = ev.PAIR
+                    cand.partner = j
+                    cand.pcount = ncoll[j]
+        return cand
+
+    @ti.func
     def predict(i, t, r, v, R, cx, cy, cand):
         """``cand`` improved by disk i's earliest contact with a disk of the block around (cx, cy)."""
         ncx, ncy = dims.ncx[None], dims.ncy[None]
-        for dy in ti.static(range(-1, 2)):
-            ny = cy + dy
-            if 0 <= ny < ncy:
-                for dx in ti.static(range(-1, 2)):
-                    nx = cx + dx
-                    if 0 <= nx < ncx:
-                        cc = ny * STRIDE + nx
-                        for s in range(cell_count[cc]):
-                            j = cell_list[cc, s]
-                            dr = r - position_at(j, t)
-                            dv = v - velocity_at(j, t)
-                            b = dr.dot(dv)
-                            sigma = R + radius[j]
-                            # an approaching pair (b < 0) collides no sooner than C / (-2b)
-                            # (C = |dr|^2 - sigma^2): skip those that cannot win.  One branch,
-                            # rarely taken, instead of a 50:50 one on b < 0: for b >= 0 the test
-                            # fails unless C <= 0 (a receding round-off overlap), and then
-                            # pair_contact_time is inf, so the same events win
-                            if (j != i) & (dr.dot(dr) - sigma * sigma < -2.0 * b * cand.time):
-                                tp = pair_contact_time(dr, dv, sigma)
-                                if tp < cand.time:
-                                    cand.time = tp
-                                    cand.kind = ev.PAIR
-                                    cand.partner = j
-                                    cand.pcount = ncoll[j]
+        if ti.static(PERIODIC):  # the block wraps; a partner across the edge is seen at its image
+            for m in ti.static(range(9)):
+                nx, ny = cx + m % 3 - 1, cy + m // 3 - 1
+                cc = bnd.neighbour(nx, ny)
+                if cc >= 0:
+                    cand = scan_cell(i, t, r - bnd.shift(nx, ny), v, R, cc, cand)
+        else:
+            for dy in ti.static(range(-1, 2)):
+                ny = cy + dy
+                if 0 <= ny < ncy:
+                    for dx in ti.static(range(-1, 2)):
+                        nx = cx + dx
+                        if 0 <= nx < ncx:
+                            cand = scan_cell(i, t, r, v, R, ny * STRIDE + nx, cand)
         return cand
 
     @ti.func
@@ -69,7 +85,7 @@ def build(e, core) -> SimpleNamespace:
         else:
             advance(i, t)
             advance(p, t)
-            d = pos[i] - pos[p]
+            d = bnd.image(pos[i] - pos[p])
             dist = d.norm()
             sigma = radius[i] + radius[p]
             max_overlap[None] = ti.max(max_overlap[None], sigma - dist)
