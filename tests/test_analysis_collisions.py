@@ -105,3 +105,49 @@ def test_the_analysis_finds_a_planted_dynamic_correlation_and_keeps_it_with_the_
     names = c["groups"].split(",")
     share = np.asarray(c["on_chain_share"])[0]
     assert share[names.index("hh_slow")] > 2 * share[names.index("hh_fast")]
+    # chain persistence: one-frame chains, their membership autocorrelation from 1 at lag 0
+    assert c["chain_A"][0] == pytest.approx(1.0) and c["chain_lag_time"][0] == 0.0
+    assert len(c["chain_A"]) == len(c["chain_lag_time"]) == len(c["chain_A_static_removed"])
+
+
+def _markov_membership(n_disks, n_rows, on_rate, off_rate, unknown, seed):
+    """[R, N] int8 two-state chains: off -> on with probability on_rate per row, on -> off with
+    off_rate, started stationary; a share ``unknown`` of entries is -1.  A(k) = (1 - a - b)^k."""
+    rng = np.random.default_rng(seed)
+    m = np.empty((n_rows, n_disks), np.int8)
+    m[0] = rng.random(n_disks) < on_rate / (on_rate + off_rate)
+    for k in range(1, n_rows):
+        u = rng.random(n_disks)
+        m[k] = np.where(m[k - 1] == 1, u >= off_rate, u < on_rate)
+    m[rng.random(m.shape) < unknown] = -1
+    return m
+
+
+def test_chain_persistence_recovers_a_markov_lifetime():
+    from hopperhet.analysis.collisions import persistence
+
+    a, b, dt = 0.05, 0.15, 0.5
+    member = _markov_membership(2000, 600, a, b, 0.1, seed=4)
+    p = persistence(member, dt * np.arange(600), np.arange(0, 560, 5), 30)
+    exact = (1.0 - a - b) ** p.lag
+    assert p.A[0] == pytest.approx(1.0)
+    # A's spread over seeds is 0.0015-0.0032 at these lags (12 seeds; the jackknife error's mean
+    # agrees): every lag within 0.01, and the lifetime within its error and the interpolation's
+    assert np.all(np.abs(p.A - exact) < 0.01)
+    life = -dt / np.log(1.0 - a - b)  # continuous-lag 1/e point of 0.8^k: 2.24; interpolation adds < 2%
+    assert abs(p.lifetime - life) < 3 * p.lifetime_err + 0.02 * life
+    # the correlation at one lag equals the direct Pearson correlation of the pairs
+    k = 3
+    x = np.concatenate([member[s] for s in range(0, 560, 5)])
+    y = np.concatenate([member[s + k] for s in range(0, 560, 5)])
+    ok = (x >= 0) & (y >= 0)
+    assert p.A[k] == pytest.approx(np.corrcoef(x[ok], y[ok])[0, 1], abs=1e-12)
+    assert p.n_pairs[k] == ok.sum()
+
+
+def test_a_membership_that_never_changes_has_no_lifetime():
+    from hopperhet.analysis.collisions import persistence
+
+    member = np.tile((np.arange(500) % 4 == 0).astype(np.int8), (100, 1))
+    p = persistence(member, np.arange(100, dtype=float), np.arange(0, 60, 2), 20)
+    assert np.allclose(p.A, 1.0) and np.isnan(p.lifetime)

@@ -30,9 +30,24 @@ the ``quantile`` of the origin's known rates ("frequent"), linked where two are 
 (centre distance below (R_i + R_j)(1 + gap)), form clusters; a cluster of at least
 ``min_size`` disks is a chain.  The thresholds are parameters, and the analysis reports the
 results over a small grid of them, so that a conclusion can be checked not to hang on one.
+
+Chain lifetime (:func:`persistence`).  The paper ties <tau_R^c> ~ 1/v_f to the lifetime of
+the chains.  A chain's life is read from how long its disks stay on one: chains are found at
+every frame from the collisions in the next frame (the finest window the record resolves;
+a longer window would make the membership of origins closer than it trivially alike), and
+with m_i(f) = 1 on a chain, 0 looked at and not (disks in A, followed over the frame),
+
+    A(k) = Pearson correlation of (m_i(f), m_i(f + k)) over the start frames f and disks i
+           known at both,
+
+A(0) = 1.  The lifetime is the lag where A falls to 1/e (linear interpolation; NaN if it
+stays above over the lags), with a jackknife error over blocks of consecutive starts.  The
+same with the rate above its time-averaged map tells a chain that moves on from a place
+that always collides more (the depth gradient), whose membership never decays.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -165,3 +180,79 @@ def on_chains(rate: np.ndarray, origins: Origins, radius: np.ndarray, *, quantil
         _, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
         on[freq[counts[inverse] >= min_size]] = True
     return on, looked
+
+
+@dataclass(frozen=True)
+class ChainPersistence:
+    """How long a disk stays on a chain: the membership autocorrelation A [K + 1] at lags
+    ``lag`` [K + 1] frames (``lag_time``), its jackknife error, the pairs used [K + 1], and the
+    lifetime (the first lag time where A <= 1/e, linearly interpolated; NaN when A stays above
+    1/e over the lags) with its jackknife error."""
+
+    lag: np.ndarray
+    lag_time: np.ndarray
+    A: np.ndarray
+    A_err: np.ndarray
+    n_pairs: np.ndarray
+    lifetime: float
+    lifetime_err: float
+
+
+def membership(on: np.ndarray, looked: np.ndarray, origins: Origins, n_disks: int) -> np.ndarray:
+    """[n_t0, n_disks] int8 from :func:`on_chains`'s items: 1 on a chain, 0 looked at and not
+    on one, -1 not looked at (not in A, censored, or its origin skipped)."""
+    out = np.full((origins.n_t0, int(n_disks)), -1, np.int8)
+    k = np.nonzero(looked)[0]
+    out[origins.origin[k], origins.disk[k]] = on[k].astype(np.int8)
+    return out
+
+
+def _pearson(s: np.ndarray) -> np.ndarray:
+    """Pearson correlation from [..., 4] sums (n, sum x, sum y, sum xy) of 0/1 values."""
+    n, sx, sy, sxy = s[..., 0], s[..., 1], s[..., 2], s[..., 3]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (n * sxy - sx * sy) / np.sqrt((n * sx - sx * sx) * (n * sy - sy * sy))
+
+
+def _first_below(lag_time: np.ndarray, a: np.ndarray, level: float) -> float:
+    """The first lag time where ``a`` falls to ``level`` (linear interpolation), NaN if never."""
+    below = np.nonzero(a <= level)[0]
+    if below.size == 0 or below[0] == 0:
+        return math.nan if below.size == 0 else float(lag_time[0])
+    k = int(below[0])
+    t0, t1, a0, a1 = lag_time[k - 1], lag_time[k], a[k - 1], a[k]
+    return float(t0 + (a0 - level) / (a0 - a1) * (t1 - t0))
+
+
+def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, max_lag: int, *,
+                n_blocks: int = 5) -> ChainPersistence:
+    """Membership autocorrelation over rows of ``member`` [R, N] (consecutive frames, row
+    lag k at ``lag_time[k]``): for each lag k <= max_lag the Pearson correlation of
+    (member[s, i], member[s + k, i]) over the start rows ``starts`` and the disks known at
+    both; jackknife over blocks of consecutive starts."""
+    max_lag = int(min(max_lag, member.shape[0] - 1 - int(np.min(starts, initial=0))))
+    starts = np.asarray(starts, dtype=np.int64)
+    starts = starts[starts + max_lag < member.shape[0]]
+    sums = np.zeros((len(starts), max_lag + 1, 4))
+    for j, s in enumerate(starts):
+        x = member[s][None, :]
+        y = member[s: s + max_lag + 1]  # [K + 1, N]
+        ok = (x >= 0) & (y >= 0)
+        xo, yo = np.where(ok, x, 0).astype(np.int64), np.where(ok, y, 0).astype(np.int64)
+        sums[j] = np.stack([ok.sum(axis=1), xo.sum(axis=1), yo.sum(axis=1), (xo * yo).sum(axis=1)], axis=1)
+    total = sums.sum(axis=0)
+    a = _pearson(total)
+    lags = np.arange(max_lag + 1)
+    lt = np.asarray(lag_time[: max_lag + 1], dtype=np.float64)
+    life = _first_below(lt, a, math.exp(-1.0))
+    a_err, life_err = np.full(a.shape, np.nan), math.nan
+    blocks = np.array_split(np.arange(len(starts)), max(min(int(n_blocks), len(starts)), 1))
+    if len(blocks) > 1:
+        g = len(blocks)
+        jack = np.array([_pearson(total - sums[b].sum(axis=0)) for b in blocks])
+        a_err = np.sqrt((g - 1) / g * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0))
+        lives = np.array([_first_below(lt, row, math.exp(-1.0)) for row in jack])
+        if np.all(np.isfinite(lives)):
+            life_err = float(np.sqrt((g - 1) / g * ((lives - lives.mean()) ** 2).sum()))
+    return ChainPersistence(lag=lags, lag_time=lt, A=a, A_err=a_err, n_pairs=total[:, 0].astype(np.int64),
+                            lifetime=life, lifetime_err=life_err)

@@ -471,6 +471,7 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
             for g in range(len(msd_mod.GROUPS)):
                 member = looked & ((bits >> g) & 1).astype(bool)
                 share[v, k, g] = on[member].mean() if member.any() else np.nan
+    lifetime = _chain_persistence(traj, prep, settings, window)
     # the map origin's disks (as /maps): their rate and whether they sit on a chain (the first criterion)
     mid = prep.origins.n_t0 // 2
     lo, hi = int(prep.origins.offsets[mid]), int(prep.origins.offsets[mid + 1])
@@ -486,7 +487,36 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
             "on_chain_share": share[0], "on_chain_share_static_removed": share[1],
             "groups": ",".join(msd_mod.GROUPS),
             "rate_mean": float(rate[known].mean()) if known.any() else math.nan,
-            "censored_fraction": float(1.0 - known.mean()) if known.size else math.nan}
+            "censored_fraction": float(1.0 - known.mean()) if known.size else math.nan, **lifetime}
+
+
+def _chain_persistence(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, window: int) -> dict:
+    """How long chains last (issue 15, item 4): at every frame, the chains of the disks that
+    collide most in the next frame (the finest window the record resolves; the reference
+    criterion CHAIN_GRID[0]), by the rate itself and by the rate above its time-averaged map;
+    then the membership autocorrelation over lags up to max(20, 4 x the collision window)
+    frames (at most a quarter of the record) from starts every ``stride`` frames, and the
+    lifetime where it falls to 1/e (collisions.persistence)."""
+    present = traj.present_mask()
+    in_a = in_region(traj.positions, prep.region) & present
+    frames = np.arange(traj.n_frames - 1)
+    items = build_origins(in_a, flow.segment_ends(prep.followed), traj.positions, frames)
+    rate = collisions_mod.collision_rates(traj.collisions, traj.times, items, 1)
+    bare = rate - static.static_map(rate[:, None], items, prep.region, settings.static_cell).per_item[:, 0]
+    radius = 0.5 * (np.ones(items.n_items) if traj.diameters is None else traj.diameters[items.disk])
+    max_lag = int(min(max(20, 4 * window), (traj.n_frames - 1) // 4))
+    starts = np.arange(0, max(len(frames) - max_lag, 1), settings.stride)
+    lag_time = np.asarray(traj.times[: max_lag + 1]) - traj.times[0]
+    quantile, gap = CHAIN_GRID[0]
+    out = {}
+    for suffix, values in (("", rate), ("_static_removed", bare)):
+        on, looked = collisions_mod.on_chains(values, items, radius, quantile=quantile, gap=gap, only=range(len(frames)))
+        p = collisions_mod.persistence(collisions_mod.membership(on, looked, items, traj.n_disks), lag_time, starts,
+                                       max_lag, n_blocks=settings.n_blocks)
+        out.update({f"chain_A{suffix}": p.A, f"chain_A_err{suffix}": p.A_err, f"chain_lifetime{suffix}": p.lifetime,
+                    f"chain_lifetime_err{suffix}": p.lifetime_err})
+    out.update(chain_lag_time=p.lag_time, chain_n_pairs=p.n_pairs)
+    return out
 
 
 def _group_bits(tau_c: np.ndarray, t_cross: float, settings: AnalysisSettings) -> np.ndarray:

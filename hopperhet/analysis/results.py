@@ -36,8 +36,12 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
         chain criteria), on_chain_share, on_chain_share_static_removed [nc, n_groups] (the share
         of each group of attr groups on chains of frequent colliders by their rate, or by their
         rate above its time-averaged map), map_rate, map_on_chain [N_A] (the /maps origin's disks:
-        their rate and chain membership by the first criterion); attrs window, window_frames, origin_stride,
-        rate_mean, censored_fraction, groups (hopperhet.analysis.collisions)
+        their rate and chain membership by the first criterion), chain_lag_time, chain_n_pairs,
+        chain_A, chain_A_err, chain_A_static_removed, chain_A_err_static_removed [K + 1] (the
+        chain-membership autocorrelation of one-frame chains, collisions.persistence); attrs
+        window, window_frames, origin_stride, rate_mean, censored_fraction, groups,
+        chain_lifetime, chain_lifetime_err, chain_lifetime_static_removed,
+        chain_lifetime_err_static_removed (hopperhet.analysis.collisions)
 
 The summary is also written as JSON (non-finite numbers as null).
 """

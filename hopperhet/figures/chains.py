@@ -6,7 +6,12 @@ censored; the disks on chains of frequent colliders (the analysis's first criter
 outlined in red on both.  (c): the cross-correlation C(l) of the coarse-grained collision rate
 and tau_R^c per v_f group (mean over runs, error bars the standard error over runs or the
 jackknife error of a single run), dashed the same with both time-averaged maps removed, and
-the permuted null dotted.  Runs analysed without /collisions are named in the caption.
+the permuted null dotted.  (d): how long a disk stays on a chain: the chain-membership
+autocorrelation A of one-frame chains (collisions.persistence) per v_f group against the
+distance flowed in the lag, v_f x lag (curves that fall together mean a lifetime ~ 1/v_f),
+solid by the rate, dashed by the rate above its map; the lifetimes (A = 1/e) and
+<tau_R^c> v_f in the caption.  Runs analysed without /collisions, or before the chain
+lifetime was measured, are named in the caption.
 """
 from __future__ import annotations
 
@@ -41,8 +46,8 @@ def make_chains(results: Sequence[AnalysisResult], outdir) -> list[Path]:
         notes.append(f"{len(missing)} run(s) have no collision data (a record without per-disk collision counts, "
                      "or results older than the analysis of them): " + ", ".join(str(r.input_path) for r in missing))
     groups = group_by_vf([r for r in results if r.collisions is not None])
-    fig = new_figure((7.0, 3.4))
-    ax_a, ax_b, ax_c = fig.subplots(1, 3, gridspec_kw={"width_ratios": [1, 1, 1.4]})
+    fig = new_figure((7.0, 6.4))
+    (ax_a, ax_b), (ax_c, ax_d) = fig.subplots(2, 2)
     data: dict = {}
     if groups:
         run = groups[0].results[0]
@@ -85,6 +90,25 @@ def make_chains(results: Sequence[AnalysisResult], outdir) -> list[Path]:
     ax_c.set_title("solid: C; dashed: maps removed; dotted: null", fontsize=7)
     if groups:
         ax_c.legend(fontsize=7, frameon=False)
+    no_life = [r for g in groups for r in g.results if "chain_A" not in r.collisions]
+    if no_life:
+        notes.append(f"{len(no_life)} run(s) were analysed before the chain lifetime was measured: "
+                     + ", ".join(str(r.input_path) for r in no_life))
+    for gi, (g, color) in enumerate(zip(groups, group_colors(len(groups)))):
+        runs = [r for r in g.results if "chain_A" in r.collisions]
+        if not runs:
+            continue
+        lag = np.asarray(runs[0].collisions["chain_lag_time"], dtype=np.float64)
+        for key, style in (("chain_A", "-"), ("chain_A_static_removed", "--")):
+            curves = [on_grid(r.collisions["chain_lag_time"], r.collisions[key], lag) for r in runs]
+            mean = mean_sem(curves)[0]
+            ax_d.plot(g.v_f * lag, mean, style, color=color, lw=1.0, label=g.label if key == "chain_A" else None)
+            data[f"group{gi}_{key}"] = mean
+        data[f"group{gi}_chain_lag_time"] = lag
+    ax_d.axhline(np.exp(-1.0), color="0.5", lw=0.5)
+    ax_d.set_xlabel(r"$v_f \times$ lag / $d_s$")
+    ax_d.set_ylabel("chain membership autocorrelation")
+    ax_d.set_title("solid: by rate; dashed: rate above its map; grey: 1/e", fontsize=7)
     lines = []
     for g in groups:
         for r in g.results:
@@ -97,6 +121,13 @@ def make_chains(results: Sequence[AnalysisResult], outdir) -> list[Path]:
                          f"{c['C_static_removed'][0]:.3f}; on chains (quantile {c['chain_quantile'][0]:g}, gap "
                          f"{c['chain_gap'][0]:g}): slow {share[0, slow]:.3f}, fast {share[0, fast]:.3f}; by the "
                          f"rate above its map: slow {bare[0, slow]:.3f}, fast {bare[0, fast]:.3f}")
+            if "chain_A" in c:
+                v, tc = r.v_f_mean, r.tau_c_mean
+                lines.append(f"      chain lifetime {c['chain_lifetime']:.3g} +- {c['chain_lifetime_err']:.2g} "
+                             f"(x v_f: {c['chain_lifetime'] * v:.3g}), by the rate above its map "
+                             f"{c['chain_lifetime_static_removed']:.3g} +- {c['chain_lifetime_err_static_removed']:.2g} "
+                             f"(x v_f: {c['chain_lifetime_static_removed'] * v:.3g}); <tau_R^c> = {tc:.3g} "
+                             f"(x v_f: {tc * v:.3g})")
     title = "Chains figure. Collision rates, chains of frequent colliders and tau_R^c."
     desc = ("(a), (b) the map snapshot (disks in A at the middle origin, at their t0 positions) of the first run at "
             "the slowest v_f, coloured by log10 tau_R^c and by log10 of the collision rate over the window "
@@ -105,5 +136,7 @@ def make_chains(results: Sequence[AnalysisResult], outdir) -> list[Path]:
             "no contact list is recorded, so contact is read from the snapshot). (c) C(l), the correlation of the "
             "coarse-grained collision rate and tau_R^c about each origin's mean, per v_f group; dashed: with both "
             "time-averaged maps removed (a static gradient correlates the two without dynamics); dotted: the "
-            "rates permuted among each origin's disks.\n" + "\n".join(lines))
+            "rates permuted among each origin's disks. (d) the autocorrelation of chain membership, chains found "
+            "at every frame from the collisions in the next frame (the same criterion), against v_f times the lag; "
+            "the lifetime is the lag where it falls to 1/e.\n" + "\n".join(lines))
     return save_figure(fig, outdir, "chains", data, caption(title, desc, groups, notes))
