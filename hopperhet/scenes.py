@@ -36,6 +36,14 @@ class Scene:
         return self.spec.geometry
 
 
+#: The event families of each scene (hopperhet.engine.kernels.FAMILIES), in the order prediction
+#: asks them: the cell exit first (its time bounds the reach that prunes walls, corners and the
+#: outlet), pairs last.  A new event type is a module in hopperhet/engine/events/ named here.
+HOPPER_EVENTS = ("cell", "wall", "corner", "outlet", "pair")
+BOX_EVENTS = ("cell", "wall", "pair")
+PERIODIC_BOX_EVENTS = ("cell", "pair")  # box.periodic = "xy": no walls
+
+
 def build_scene(config: SimulationConfig, *, general: bool = False) -> Scene:
     """Build the scene named by ``config.scene``; ``general`` compiles every feature in."""
     p = config.particles
@@ -44,8 +52,10 @@ def build_scene(config: SimulationConfig, *, general: bool = False) -> Scene:
     if config.scene == "box":
         geometry, pos, vel = _box(config, diameter)
         region = None
+        events = BOX_EVENTS if geometry.walls else PERIODIC_BOX_EVENTS
     else:
         geometry, pos, vel, region = _hopper(config, diameter)
+        events = HOPPER_EVENTS
     c = config.collisions
     h = config.hopper
     spec = EngineSpec(
@@ -54,7 +64,7 @@ def build_scene(config: SimulationConfig, *, general: bool = False) -> Scene:
         v_min_wall=c.v_min_wall, v_min_pair=c.v_min_pair, p_reflect=h.p_reflect, insert_height=h.insert_height,
         keep_exit_velocity=h.keep_exit_velocity, seed=config.run.seed, zeno_events=config.run.zeno_events,
         cell_capacity=config.run.cell_capacity,
-        general=general,
+        general=general, events=events,
     )
     return Scene(spec, species, diameter, mass, pos, vel, region)
 

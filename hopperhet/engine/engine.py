@@ -85,7 +85,8 @@ class EngineError(SimulationError):
 
 @dataclass(frozen=True)
 class Features:
-    """Compile-time structure of a scene."""
+    """Compile-time structure of a scene: ``families`` the event families compiled in, in the
+    order prediction asks them (:data:`~.kernels.FAMILIES`)."""
 
     gravity: bool
     inelastic: bool
@@ -94,6 +95,32 @@ class Features:
     outlet: bool
     periodic_x: bool = False
     periodic_y: bool = False
+    families: tuple[str, ...] = ()
+
+
+def default_families(geometry: SceneGeometry) -> tuple[str, ...]:
+    """The event families of ``geometry``, in prediction order: the cell exit first (it bounds
+    the reach that prunes the rest), wall (if it has walls), corner (if corners), outlet (if an
+    outlet), then pair."""
+    return ("cell",) + (("wall",) if geometry.walls else ()) + (("corner",) if geometry.corners else ()) \
+        + (("outlet",) if geometry.outlet is not None else ()) + ("pair",)
+
+
+def check_families(events: tuple[str, ...], geometry: SceneGeometry) -> None:
+    """ValueError unless ``events`` are known families, each once, naming the geometry's
+    boundaries and nothing it lacks (a wall, corner or outlet left out would let disks through)."""
+    from hopperhet.engine.kernels import FAMILIES
+
+    unknown = [name for name in events if name not in FAMILIES]
+    if unknown or len(set(events)) != len(events):
+        raise ValueError(f"events = {events!r}: expected distinct names among {', '.join(FAMILIES)}")
+    has = {"wall": bool(geometry.walls), "corner": bool(geometry.corners), "outlet": geometry.outlet is not None}
+    for name, present in has.items():
+        if present != (name in events):
+            raise ValueError(f"events = {events!r}: the geometry {'has' if present else 'has no'} {name}s, so "
+                             f"'{name}' must {'' if present else 'not '}be named")
+    if "pair" not in events or "cell" not in events:
+        raise ValueError(f"events = {events!r}: 'cell' (the cell lists) and 'pair' are needed in every scene")
 
 
 @dataclass(frozen=True)
@@ -102,6 +129,8 @@ class EngineSpec:
 
     radius, mass: [N] arrays.  gravity: magnitude along -y.  ``inelastic=None`` derives the
     flag from the restitutions (any below 1); forcing True compiles the general kernel.
+    ``events``: the event families the scene names (:data:`~.kernels.FAMILIES`), in the order
+    prediction asks them; None takes :func:`default_families` of the geometry.
     """
 
     geometry: SceneGeometry
@@ -123,6 +152,7 @@ class EngineSpec:
     zeno_events: int = 100_000
     inelastic: Optional[bool] = None
     general: bool = False  # compile every feature in (for the specialisation benchmark)
+    events: Optional[tuple[str, ...]] = None  # the event families, in prediction order; None: default_families
 
     @property
     def features(self) -> Features:
@@ -131,9 +161,12 @@ class EngineSpec:
         if inel is None:
             inel = not (self.mu == 1.0 and self.mu_wall == 1.0 and self.wall_normal_restitution == 1.0)
         px, py = (bool(p) for p in g.periodic)
+        families = default_families(g) if self.events is None else tuple(self.events)
+        check_families(families, g)
         if self.general:  # every feature compiled in; periodicity is the scene's physics, not a feature to add
-            return Features(True, True, len(g.walls), len(g.corners), g.outlet is not None, px, py)
-        return Features(self.gravity != 0.0, bool(inel), len(g.walls), len(g.corners), g.outlet is not None, px, py)
+            return Features(True, True, len(g.walls), len(g.corners), g.outlet is not None, px, py, families)
+        return Features(self.gravity != 0.0, bool(inel), len(g.walls), len(g.corners), g.outlet is not None, px, py,
+                        families)
 
 
 def packing_capacity(cell_w: float, cell_h: float, d_min: float) -> int:

@@ -1,14 +1,20 @@
-"""The engine's kernels, assembled from the event families the scene has.
+"""The engine's kernels, assembled from the event families the scene names.
 
 ``build(e)`` takes an :class:`~.engine.EventEngine` (its fields and compile-time features) and
 returns its kernels: the serialized event loop (``run_events``), the synchronisation
 (``scan_state``, ``prepare_all``), re-prediction of listed disks and the frame export.  Each
-event family lives in its own module of :mod:`.events` with a ``predict`` and an ``apply``
-``ti.func``; a family the scene lacks (no corners, no outlet) is not compiled in
-(``ti.static``).  Prediction asks the families in a fixed order, each improving the candidate
-(time, kind, partner, partner's counter) of the ones before: the cell exit first (its time
-bounds the reach that prunes walls, corners and the outlet), then walls, corners, the outlet,
-and pairs last.
+event family lives in its own module of :mod:`.events`, registered in :data:`FAMILIES`: its
+``KIND`` code and a ``build(e, core)`` that gives a ``predict(q, cand)`` and an
+``apply(i, p, t)`` ``ti.func`` (and, optionally, ``at_prepare(t)``, run serially at every
+synchronisation).  The engine compiles in the families its spec names
+(``Features.families``, in that order, ``ti.static``), and nothing else.  Prediction asks them
+in that order, each improving the candidate (time, kind, partner, partner's counter) of the
+ones before; a family with ``BOUNDS_REACH`` (the cell exit, named first by the scenes) sets,
+from its time, how far the disk can travel, which the families after it use to skip what
+cannot come first (``q.reach``, and ``q.reach_m`` with the disk's radius and a margin).  The
+event loop hands the popped event to the family of its kind (asked in the order of the
+modules' ``DISPATCH_RANK``, the most frequent first); ``apply`` returns the partner to
+predict again, or -1.
 """
 from types import SimpleNamespace
 
@@ -19,13 +25,21 @@ from hopperhet.engine import events as ev
 from hopperhet.engine.events import cell, corner, outlet, pair, wall
 from hopperhet.engine.roots import INF
 
+#: The event families by the name a scene gives them (EngineSpec.events).
+FAMILIES = {"cell": cell, "wall": wall, "corner": corner, "outlet": outlet, "pair": pair}
+
 #: What a prediction carries from family to family.
 Candidate = ti.types.struct(time=ti.f64, kind=ti.i32, partner=ti.i32, pcount=ti.i64)
+vec2 = ti.types.vector(2, ti.f64)
+#: What a family's predict is asked about: disk i at time t, its position, velocity and radius
+#: there, gravity, its cell's column and row, and how far it can travel before the bound.
+Query = ti.types.struct(i=ti.i32, t=ti.f64, r=vec2, v=vec2, R=ti.f64, G=ti.f64, cx=ti.i32, cy=ti.i32,
+                        reach=ti.f64, reach_m=ti.f64)
 
 
 def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families' funcs
     F = e.features
-    NW, NC, OUTLET = F.n_walls, F.n_corners, F.outlet
+    NW, NC = F.n_walls, F.n_corners
     P, STRIDE, CELLS = e.P, e.STRIDE, e.STRIDE * e.ROWS
     SER = e.serial_sync  # synchronisation loops serialized for small N (SERIAL_SYNC_MAX_N)
     dims = e.dims  # the scene's sizes (runtime): dims.n[None] disks, ...
@@ -49,8 +63,14 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
     core.bnd = boundary.build(e)
     core.__dict__.update(vars(cells.build(e, fail, core.bnd)))
     cal = calendar.build(e)
-    crossing, walls, corners, pairs = cell.build(e, core), wall.build(e, core), corner.build(e, core), pair.build(e, core)
-    exits = outlet.build(e, core) if OUTLET else None
+    families = []
+    for name in F.families:
+        module = FAMILIES[name]
+        built = module.build(e, core)
+        families.append(SimpleNamespace(name=name, KIND=module.KIND, bounds_reach=getattr(module, "BOUNDS_REACH", False),
+                                        rank=getattr(module, "DISPATCH_RANK", 100), predict=built.predict,
+                                        apply=built.apply, at_prepare=getattr(built, "at_prepare", None)))
+    at_prepare = [f for f in families if f.at_prepare is not None]
     position_at, velocity_at, advance, grav = core.position_at, core.velocity_at, core.advance, core.grav
     cell_of, block_cell, cell_insert = core.cell_of, core.block_cell, core.cell_insert
     settle, tree_update = cal.settle, cal.tree_update
@@ -58,34 +78,43 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
 
     @ti.func
     def predict(i, t):
-        """Earliest event of disk i from time t, over every family the scene has."""
+        """Earliest event of disk i from time t, over the scene's families in their order."""
         cand = Candidate(time=INF, kind=ev.NONE, partner=-1, pcount=ti.i64(0))
         if present[i] != 0:
-            G = grav()
-            r = position_at(i, t)
-            v = velocity_at(i, t)
-            R = radius[i]
             c = disk_cell[i]
-            cx = c % STRIDE
-            cy = c // STRIDE
-            cand = crossing.predict(r, v, G, cx, cy, cand)
-            # a wall farther than the disk can travel before its cell exit cannot come first
-            best = cand.time
-            reach = INF
-            if best < INF:
-                reach = v.norm() * best + 0.5 * G * best * best
-            cand = walls.predict(r, v, R, G, reach, cand)
-            # the same bound for corners and the outlet line, squared and with a margin, so it
-            # only skips what the exact tests would reject too (no sqrt for the far ones)
-            reach_m = reach + R + 1e-9 * (1.0 + reach + R)
-            cand = corners.predict(r, v, R, G, reach_m, cand)
-            if ti.static(OUTLET):
-                cand = exits.predict(r, v, G, reach_m, cand)
-            cand = pairs.predict(i, t, r, v, R, cx, cy, cand)
+            q = Query(i=i, t=t, r=position_at(i, t), v=velocity_at(i, t), R=radius[i], G=grav(), cx=c % STRIDE,
+                      cy=c // STRIDE, reach=INF, reach_m=INF)
+            for f in ti.static(families):
+                cand = f.predict(q, cand)
+                if ti.static(f.bounds_reach):
+                    # a wall farther than the disk can travel before this event cannot come first
+                    best = cand.time
+                    reach = INF
+                    if best < INF:
+                        reach = q.v.norm() * best + 0.5 * q.G * best * best
+                    q.reach = reach
+                    # the same bound for points and lines, with the radius and a margin, so it
+                    # only skips what the exact tests would reject too (no sqrt for the far ones)
+                    q.reach_m = reach + q.R + 1e-9 * (1.0 + reach + q.R)
         ev_time[i] = t + cand.time
         ev_kind[i] = cand.kind
         ev_partner[i] = cand.partner
         ev_pcount[i] = cand.pcount
+
+    # the popped event goes to the family of its kind, asked in DISPATCH_RANK order (the most
+    # frequent kinds first) as one if / elif chain, unrolled at compile time
+    order = sorted(families, key=lambda f: f.rank)
+
+    @ti.func
+    def dispatch(i, p, t, kind, k: ti.template()):
+        """Apply the popped event (i, p, kind) at t; the partner to predict again, or -1."""
+        j = -1
+        if ti.static(k < len(order)):
+            if kind == order[k].KIND:
+                j = order[k].apply(i, p, t)
+            else:
+                j = dispatch(i, p, t, kind, k + 1)
+        return j
 
     @ti.kernel
     def run_events(t_stop: ti.f64, max_events: ti.i64) -> ti.i64:
@@ -113,20 +142,7 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
                 clock[None] = t
                 kind = ev_kind[i]
                 p = ev_partner[i]
-                j = -1
-                if kind == ev.PAIR:
-                    j = pairs.apply(i, p, t)
-                elif kind == ev.WALL:
-                    walls.apply(i, p, t)
-                elif kind == ev.CELL:
-                    crossing.apply(i, p)
-                else:
-                    if ti.static(NC > 0):
-                        if kind == ev.CORNER:
-                            corners.apply(i, p, t)
-                    if ti.static(OUTLET):
-                        if kind == ev.OUTLET:
-                            exits.apply(i, t)
+                j = dispatch(i, p, t, kind, 0)
                 n += 1
                 for k in range(2):
                     d = i if k == 0 else j
@@ -148,10 +164,10 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
                 cell_insert(i, cell_of(pos[i]))
             else:
                 disk_cell[i] = -1
-        if ti.static(OUTLET):
+        for f in ti.static(at_prepare):
             ti.loop_config(serialize=True)
             for _ in range(1):
-                exits.retry_queue(t)
+                f.at_prepare(t)
         ti.loop_config(serialize=SER)
         for i in range(dims.n[None]):
             if status[0] == 0:  # a full cell stops here: _check_status reports it

@@ -19,6 +19,12 @@ from hopperhet.engine import events as ev
 from hopperhet.engine.prediction import cell_exit_time
 from hopperhet.engine.roots import INF
 
+KIND = ev.CELL
+DISPATCH_RANK = 2  # where the event loop asks for it (kernels.dispatch: the most frequent first)
+#: The cell exit bounds how far the disk can travel before it: the families after it are
+#: pruned by that reach (kernels.predict).
+BOUNDS_REACH = True
+
 
 def build(e, core) -> SimpleNamespace:
     STRIDE = e.STRIDE
@@ -29,8 +35,10 @@ def build(e, core) -> SimpleNamespace:
     vec2 = ti.types.vector(2, ti.f64)
 
     @ti.func
-    def predict(r, v, G, cx, cy, cand):
-        """``cand`` improved by the exit from cell (cx, cy) through an edge with a neighbour."""
+    def predict(q, cand):
+        """``cand`` improved by the exit of q's disk from its cell (q.cx, q.cy) through an edge
+        with a neighbour."""
+        r, v, G, cx, cy = q.r, q.v, q.G, q.cx, q.cy
         lo = vec2(-INF, -INF)
         hi = vec2(INF, INF)
         # an edge has a neighbour unless it is the grid's own, which along a periodic
@@ -52,8 +60,9 @@ def build(e, core) -> SimpleNamespace:
         return cand
 
     @ti.func
-    def apply(i, p):
-        """Disk i crosses into the neighbouring cell in direction p."""
+    def apply(i, p, t):
+        """Disk i crosses into the neighbouring cell in direction p (at t: its parabola is
+        unchanged, so it is not advanced); no partner to predict again (-1)."""
         c = disk_cell[i]
         cx = c % STRIDE
         cy = c // STRIDE
@@ -71,5 +80,6 @@ def build(e, core) -> SimpleNamespace:
         cell_remove(i)
         cell_insert(i, cy * STRIDE + cx)
         counts[ev.CELL] += 1
+        return -1
 
     return SimpleNamespace(predict=predict, apply=apply)

@@ -14,6 +14,9 @@ from hopperhet.engine import events as ev
 from hopperhet.engine.events.wall import build_reflection
 from hopperhet.engine.prediction import corner_contact_time
 
+KIND = ev.CORNER
+DISPATCH_RANK = 3  # where the event loop asks for it (kernels.dispatch: the most frequent first)
+
 
 def build(e, core) -> SimpleNamespace:
     NC = e.features.n_corners
@@ -22,8 +25,9 @@ def build(e, core) -> SimpleNamespace:
     vec2 = ti.types.vector(2, ti.f64)
 
     @ti.func
-    def predict(r, v, R, G, reach_m, cand):
-        """``cand`` improved by the first contact with a corner within ``reach_m`` of the centre."""
+    def predict(q, cand):
+        """``cand`` improved by the first contact with a corner within ``q.reach_m`` of the centre."""
+        r, v, R, G, reach_m = q.r, q.v, q.R, q.G, q.reach_m
         for k in ti.static(range(NC)):
             d0 = r - corner_p[k]
             if d0.dot(d0) <= reach_m * reach_m:
@@ -37,7 +41,7 @@ def build(e, core) -> SimpleNamespace:
 
     @ti.func
     def apply(i, p, t):
-        """Disk i hits corner p at t."""
+        """Disk i hits corner p at t; no partner to predict again (-1)."""
         advance(i, t)
         d = vec2(0.0, 0.0)
         for k in ti.static(range(NC)):
@@ -46,5 +50,6 @@ def build(e, core) -> SimpleNamespace:
         dist = d.norm()
         max_overlap[None] = ti.max(max_overlap[None], radius[i] - dist)
         reflect(i, d / dist, ev.CORNER)
+        return -1
 
     return SimpleNamespace(predict=predict, apply=apply)

@@ -6,7 +6,7 @@ apply: with probability ``p_reflect`` (the counter-based stream STREAM_REFLECT) 
 reflected (v_y -> |v_y|); otherwise it leaves: it is taken off its cell, marked absent, and
 re-inserted at once above the surface (``try_insert``: ``insert_tries`` random x on the line
 at surface + insert_height, stream STREAM_INSERT, at rest unless ``keep_exit_velocity``), or
-queued when no spot is free; the queue is retried at every synchronisation (``retry_queue``).
+queued when no spot is free; the queue is retried at every synchronisation (``at_prepare``).
 
 Invariant: the present disks plus the queue are always all N disks; a disk crossing the line
 outside the opening has escaped through a wall (ERR_ESCAPED).
@@ -18,6 +18,9 @@ import taichi as ti
 from hopperhet import rng
 from hopperhet.engine import events as ev
 from hopperhet.engine.prediction import line_crossing_time
+
+KIND = ev.OUTLET
+DISPATCH_RANK = 4  # where the event loop asks for it (kernels.dispatch: the most frequent first)
 
 
 def build(e, core) -> SimpleNamespace:
@@ -33,8 +36,9 @@ def build(e, core) -> SimpleNamespace:
     vec2 = ti.types.vector(2, ti.f64)
 
     @ti.func
-    def predict(r, v, G, reach_m, cand):
-        """``cand`` improved by the crossing of the outlet line when it is within ``reach_m``."""
+    def predict(q, cand):
+        """``cand`` improved by the crossing of the outlet line when it is within ``q.reach_m``."""
+        r, v, G, reach_m = q.r, q.v, q.G, q.reach_m
         if r[1] - par.outlet_y[None] <= reach_m:
             to = line_crossing_time(r[1], v[1], par.outlet_y[None], G)
             if to < cand.time:
@@ -84,8 +88,9 @@ def build(e, core) -> SimpleNamespace:
         q_len[None] += 1
 
     @ti.func
-    def apply(i, t):
-        """Disk i crosses the outlet line at t: reflected, or gone and re-inserted (or queued)."""
+    def apply(i, p, t):
+        """Disk i crosses the outlet line at t (p unused): reflected, or gone and re-inserted (or
+        queued); no partner to predict again (-1)."""
         advance(i, t)
         counts[ev.OUTLET] += 1
         ncoll[i] += 1
@@ -102,6 +107,7 @@ def build(e, core) -> SimpleNamespace:
             present[i] = 0
             if try_insert(i, t) == 0:
                 enqueue(i)
+        return -1
 
     @ti.func
     def retry_queue(t):
@@ -114,4 +120,4 @@ def build(e, core) -> SimpleNamespace:
             if try_insert(i, t) == 0:
                 enqueue(i)
 
-    return SimpleNamespace(predict=predict, apply=apply, try_insert=try_insert, retry_queue=retry_queue)
+    return SimpleNamespace(predict=predict, apply=apply, at_prepare=retry_queue, try_insert=try_insert)

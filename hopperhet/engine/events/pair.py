@@ -20,6 +20,9 @@ from hopperhet.engine import events as ev
 from hopperhet.engine.collision import pair_velocities
 from hopperhet.engine.prediction import pair_contact_time
 
+KIND = ev.PAIR
+DISPATCH_RANK = 0  # where the event loop asks for it (kernels.dispatch: the most frequent first)
+
 
 def build(e, core) -> SimpleNamespace:
     INEL = e.features.inelastic
@@ -57,8 +60,10 @@ def build(e, core) -> SimpleNamespace:
         return cand
 
     @ti.func
-    def predict(i, t, r, v, R, cx, cy, cand):
-        """``cand`` improved by disk i's earliest contact with a disk of the block around (cx, cy)."""
+    def predict(q, cand):
+        """``cand`` improved by q's disk's earliest contact with a disk of the block around its
+        cell (q.cx, q.cy)."""
+        i, t, r, v, R, cx, cy = q.i, q.t, q.r, q.v, q.R, q.cx, q.cy
         ncx, ncy = dims.ncx[None], dims.ncy[None]
         if ti.static(PERIODIC):  # the block wraps; a partner across the edge is seen at its image
             for m in ti.static(range(9)):

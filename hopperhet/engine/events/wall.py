@@ -18,6 +18,9 @@ from hopperhet.engine import events as ev
 from hopperhet.engine.collision import wall_velocity
 from hopperhet.engine.prediction import wall_contact_time
 
+KIND = ev.WALL
+DISPATCH_RANK = 1  # where the event loop asks for it (kernels.dispatch: the most frequent first)
+
 
 def build_reflection(e, core):
     """``reflect(i, nrm, kind)``: disk i, already at the contact, reflected off a fixed surface of
@@ -51,8 +54,9 @@ def build(e, core) -> SimpleNamespace:
     vec2 = ti.types.vector(2, ti.f64)
 
     @ti.func
-    def predict(r, v, R, G, reach, cand):
-        """``cand`` improved by the first contact with a wall no farther than ``reach``."""
+    def predict(q, cand):
+        """``cand`` improved by the first contact with a wall no farther than ``q.reach``."""
+        r, v, R, G, reach = q.r, q.v, q.R, q.G, q.reach
         for w in ti.static(range(NW)):
             n_w = wall_n[w]
             if n_w.dot(r - wall_p[w]) - R <= reach:
@@ -65,7 +69,7 @@ def build(e, core) -> SimpleNamespace:
 
     @ti.func
     def apply(i, p, t):
-        """Disk i hits wall p at t."""
+        """Disk i hits wall p at t; no partner to predict again (-1)."""
         advance(i, t)
         nrm = vec2(0.0, 0.0)
         for w in ti.static(range(NW)):
@@ -73,5 +77,6 @@ def build(e, core) -> SimpleNamespace:
                 nrm = wall_n[w]
                 max_overlap[None] = ti.max(max_overlap[None], radius[i] - nrm.dot(pos[i] - wall_p[w]))
         reflect(i, nrm, ev.WALL)
+        return -1
 
     return SimpleNamespace(predict=predict, apply=apply)
