@@ -25,7 +25,8 @@ COLLISION_KEYS = ("window", "rate_mean", "censored_fraction", "origin_stride", "
 #: the chain-lifetime keys (results analysed since the chain lifetime was measured)
 LIFETIME_KEYS = ("chain_lag_time", "chain_n_pairs", "chain_A", "chain_A_err", "chain_A_static_removed",
                  "chain_A_err_static_removed", "chain_lifetime", "chain_lifetime_err", "chain_lifetime_static_removed",
-                 "chain_lifetime_err_static_removed")
+                 "chain_lifetime_err_static_removed", "chain_lifetime_beyond_noise", "chain_lifetime_beyond_noise_err",
+                 "chain_lifetime_beyond_noise_static_removed", "chain_lifetime_beyond_noise_err_static_removed")
 
 
 def measure(path: Path) -> dict:
@@ -41,6 +42,9 @@ def measure(path: Path) -> dict:
             row["tau_c_mean_times_v_f"] = float(res.tau_c_mean) * v
             row["chain_lifetime_times_v_f"] = float(res.collisions["chain_lifetime"]) * v
             row["chain_lifetime_static_removed_times_v_f"] = float(res.collisions["chain_lifetime_static_removed"]) * v
+            if "chain_lifetime_beyond_noise" in res.collisions:
+                row["chain_lifetime_beyond_noise_times_v_f"] = float(res.collisions["chain_lifetime_beyond_noise"]) * v
+            row["frame_time"] = float(res.flow_time[1] - res.flow_time[0])
     if res.chi4 is not None:
         row["chi4"] = {k: res.chi4[k] for k in ("a", "t_star", "chi4_star", "c_max", "xi4", "xi4_err", "xi4_null",
                                                 "xi4_excess", "xi4_excess_err")}

@@ -151,3 +151,20 @@ def test_a_membership_that_never_changes_has_no_lifetime():
     member = np.tile((np.arange(500) % 4 == 0).astype(np.int8), (100, 1))
     p = persistence(member, np.arange(100, dtype=float), np.arange(0, 60, 2), 20)
     assert np.allclose(p.A, 1.0) and np.isnan(p.lifetime)
+
+
+def test_the_lifetime_beyond_noise_does_not_see_independent_flips():
+    """Each observed membership flipped with probability 0.2 independently (counting noise):
+    A drops at lag 1 and the 1/e lifetime with it, but A(k) / A(1) keeps the chain's decay."""
+    from hopperhet.analysis.collisions import persistence
+
+    a, b, dt = 0.05, 0.15, 0.5
+    clean = _markov_membership(2000, 600, a, b, 0.0, seed=5)
+    flip = np.random.default_rng(6).random(clean.shape) < 0.2
+    noisy = np.where(flip, 1 - clean, clean).astype(np.int8)
+    life = -dt / np.log(1.0 - a - b)
+    p_clean = persistence(clean, dt * np.arange(600), np.arange(0, 560, 5), 30)
+    p_noisy = persistence(noisy, dt * np.arange(600), np.arange(0, 560, 5), 30)
+    assert p_noisy.A[1] < 0.6 * p_clean.A[1] and p_noisy.lifetime < 0.5 * life
+    for p in (p_clean, p_noisy):
+        assert abs(p.lifetime_beyond_noise - life) < 3 * p.lifetime_beyond_noise_err + 0.05 * life

@@ -41,7 +41,13 @@ with m_i(f) = 1 on a chain, 0 looked at and not (disks in A, followed over the f
            known at both,
 
 A(0) = 1.  The lifetime is the lag where A falls to 1/e (linear interpolation; NaN if it
-stays above over the lags), with a jackknife error over blocks of consecutive starts.  The
+stays above over the lags), with a jackknife error over blocks of consecutive starts.  A
+frame's collision count is a sample: its counting noise is independent from frame to frame,
+so it lowers A at every lag k >= 1 by the same factor (A(1) is about 0.5 in the hopper's runs
+at frame lengths 0.005 and 0.05 alike).  The lifetime beyond that noise is the lag time from
+lag 1 until A(k) / A(1) falls to 1/e (for A = rho lambda^k it is -dt / ln lambda whatever the
+noise's rho).  Both depend on the frame length, which sets what
+counts as frequent; compare them across flows at one frame length.  The
 same with the rate above its time-averaged map tells a chain that moves on from a place
 that always collides more (the depth gradient), whose membership never decays.
 """
@@ -196,6 +202,9 @@ class ChainPersistence:
     n_pairs: np.ndarray
     lifetime: float
     lifetime_err: float
+    #: the same beyond the frame's counting noise: from lag 1, the lag time until A <= A(1) / e
+    lifetime_beyond_noise: float = math.nan
+    lifetime_beyond_noise_err: float = math.nan
 
 
 def membership(on: np.ndarray, looked: np.ndarray, origins: Origins, n_disks: int) -> np.ndarray:
@@ -244,15 +253,23 @@ def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, ma
     a = _pearson(total)
     lags = np.arange(max_lag + 1)
     lt = np.asarray(lag_time[: max_lag + 1], dtype=np.float64)
-    life = _first_below(lt, a, math.exp(-1.0))
-    a_err, life_err = np.full(a.shape, np.nan), math.nan
+    def lives(row):
+        """(1/e lag of A, 1/e lag of A / A(1) from lag 1 on)."""
+        later = _first_below(lt[1:], row[1:] / row[1], math.exp(-1.0)) - lt[1] if len(row) > 2 else math.nan
+        return _first_below(lt, row, math.exp(-1.0)), later
+
+    life, life_n = lives(a)
+    a_err, life_err, life_n_err = np.full(a.shape, np.nan), math.nan, math.nan
     blocks = np.array_split(np.arange(len(starts)), max(min(int(n_blocks), len(starts)), 1))
     if len(blocks) > 1:
         g = len(blocks)
         jack = np.array([_pearson(total - sums[b].sum(axis=0)) for b in blocks])
         a_err = np.sqrt((g - 1) / g * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0))
-        lives = np.array([_first_below(lt, row, math.exp(-1.0)) for row in jack])
-        if np.all(np.isfinite(lives)):
-            life_err = float(np.sqrt((g - 1) / g * ((lives - lives.mean()) ** 2).sum()))
+        jl = np.array([lives(row) for row in jack])
+        for col in range(2):
+            if np.all(np.isfinite(jl[:, col])):
+                e = float(np.sqrt((g - 1) / g * ((jl[:, col] - jl[:, col].mean()) ** 2).sum()))
+                life_err, life_n_err = (e, life_n_err) if col == 0 else (life_err, e)
     return ChainPersistence(lag=lags, lag_time=lt, A=a, A_err=a_err, n_pairs=total[:, 0].astype(np.int64),
-                            lifetime=life, lifetime_err=life_err)
+                            lifetime=life, lifetime_err=life_err, lifetime_beyond_noise=life_n,
+                            lifetime_beyond_noise_err=life_n_err)

@@ -495,8 +495,8 @@ def _chain_persistence(traj: Trajectory, prep: Prepared, settings: AnalysisSetti
     collide most in the next frame (the finest window the record resolves; the reference
     criterion CHAIN_GRID[0]), by the rate itself and by the rate above its time-averaged map;
     then the membership autocorrelation over lags up to max(20, 4 x the collision window)
-    frames (at most a quarter of the record) from starts every ``stride`` frames, and the
-    lifetime where it falls to 1/e (collisions.persistence)."""
+    frames (at most a quarter of the record) from starts every ``stride`` frames, the lifetime
+    where it falls to 1/e and the lifetime beyond the counting noise (collisions.persistence)."""
     present = traj.present_mask()
     in_a = in_region(traj.positions, prep.region) & present
     frames = np.arange(traj.n_frames - 1)
@@ -514,7 +514,9 @@ def _chain_persistence(traj: Trajectory, prep: Prepared, settings: AnalysisSetti
         p = collisions_mod.persistence(collisions_mod.membership(on, looked, items, traj.n_disks), lag_time, starts,
                                        max_lag, n_blocks=settings.n_blocks)
         out.update({f"chain_A{suffix}": p.A, f"chain_A_err{suffix}": p.A_err, f"chain_lifetime{suffix}": p.lifetime,
-                    f"chain_lifetime_err{suffix}": p.lifetime_err})
+                    f"chain_lifetime_err{suffix}": p.lifetime_err,
+                    f"chain_lifetime_beyond_noise{suffix}": p.lifetime_beyond_noise,
+                    f"chain_lifetime_beyond_noise_err{suffix}": p.lifetime_beyond_noise_err})
     out.update(chain_lag_time=p.lag_time, chain_n_pairs=p.n_pairs)
     return out
 

@@ -40,8 +40,9 @@ reads that tree.  HDF5 layout (fixed schema, read by the figures):
         chain_A, chain_A_err, chain_A_static_removed, chain_A_err_static_removed [K + 1] (the
         chain-membership autocorrelation of one-frame chains, collisions.persistence); attrs
         window, window_frames, origin_stride, rate_mean, censored_fraction, groups,
-        chain_lifetime, chain_lifetime_err, chain_lifetime_static_removed,
-        chain_lifetime_err_static_removed (hopperhet.analysis.collisions)
+        chain_lifetime, chain_lifetime_err, chain_lifetime_beyond_noise,
+        chain_lifetime_beyond_noise_err, and each with the suffix _static_removed
+        (hopperhet.analysis.collisions)
 
 The summary is also written as JSON (non-finite numbers as null).
 """

@@ -123,11 +123,12 @@ def make_chains(results: Sequence[AnalysisResult], outdir) -> list[Path]:
                          f"rate above its map: slow {bare[0, slow]:.3f}, fast {bare[0, fast]:.3f}")
             if "chain_A" in c:
                 v, tc = r.v_f_mean, r.tau_c_mean
-                lines.append(f"      chain lifetime {c['chain_lifetime']:.3g} +- {c['chain_lifetime_err']:.2g} "
-                             f"(x v_f: {c['chain_lifetime'] * v:.3g}), by the rate above its map "
-                             f"{c['chain_lifetime_static_removed']:.3g} +- {c['chain_lifetime_err_static_removed']:.2g} "
-                             f"(x v_f: {c['chain_lifetime_static_removed'] * v:.3g}); <tau_R^c> = {tc:.3g} "
-                             f"(x v_f: {tc * v:.3g})")
+                beyond = c.get("chain_lifetime_beyond_noise", np.nan)
+                lines.append(f"      chain lifetime {c['chain_lifetime']:.3g} +- {c['chain_lifetime_err']:.2g}, beyond the "
+                             f"counting noise {beyond:.3g} +- {c.get('chain_lifetime_beyond_noise_err', np.nan):.2g} "
+                             f"(x v_f: {beyond * v:.3g}), by the rate above its map "
+                             f"{c['chain_lifetime_static_removed']:.3g} +- {c['chain_lifetime_err_static_removed']:.2g}; "
+                             f"frame {r.flow_time[1] - r.flow_time[0]:.3g}; <tau_R^c> = {tc:.3g} (x v_f: {tc * v:.3g})")
     title = "Chains figure. Collision rates, chains of frequent colliders and tau_R^c."
     desc = ("(a), (b) the map snapshot (disks in A at the middle origin, at their t0 positions) of the first run at "
             "the slowest v_f, coloured by log10 tau_R^c and by log10 of the collision rate over the window "
@@ -138,5 +139,6 @@ def make_chains(results: Sequence[AnalysisResult], outdir) -> list[Path]:
             "time-averaged maps removed (a static gradient correlates the two without dynamics); dotted: the "
             "rates permuted among each origin's disks. (d) the autocorrelation of chain membership, chains found "
             "at every frame from the collisions in the next frame (the same criterion), against v_f times the lag; "
-            "the lifetime is the lag where it falls to 1/e.\n" + "\n".join(lines))
+            "the lifetime is the lag where it falls to 1/e, and beyond the counting noise of one frame, the lag "
+            "from lag 1 until it falls to 1/e of its value there.\n" + "\n".join(lines))
     return save_figure(fig, outdir, "chains", data, caption(title, desc, groups, notes))
