@@ -21,10 +21,12 @@ Cases
 3. specialisation: the compile-time specialised kernel against the general one
    (``EngineSpec(general=True)``: every feature compiled in) on the elastic box without
    gravity and on the inelastic box with gravity, N = 1000.
-4. DynamO's comparison scene: 1000 bidisperse elastic disks at area fraction 0.584 in a box
-   without gravity; collisions (pair + wall) per CPU second, against DynamO's own rate as
-   measured here (``results/dynamo_reference.json``: the figure, DynamO's commit, the machine,
-   how it was measured and how the scene differs from DynamO's; copied into the record).
+4. DynamO's comparison scene: 1000 bidisperse elastic disks at area fraction 0.584 (exact) in
+   a periodic square box without gravity, as DynamO's; collisions (pair + wall) per CPU second,
+   against DynamO's own rate as measured here (``results/dynamo_reference.json``: the figure,
+   DynamO's commit, the machine, how it was measured; copied into the record).  The same scene
+   with walls instead (``dynamo_scene_walled``, the scene this benchmark ran before periodic
+   boundaries) beside it, unless ``--quick``.
 5. settled_pile: the dense, rattling pile where the slow hopper flow spends most of its
    events: the box at area fraction 0.8 (exact), N = 1000, gravity, mu = 0.8, at rest at
    t = 0, settled for 5e7 events (to t of about 2; the pile then collides some 3e7 times per
@@ -50,8 +52,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks.common import (COLLISIONS, ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY, POPPED, ROOT, box_simulation,
-                               machine_info, module_command, warm_up)
+from benchmarks.common import (COLLISIONS, DYNAMO_SCENE, ELASTIC_NO_GRAVITY, INELASTIC_GRAVITY, POPPED, ROOT,
+                               box_simulation, machine_info, module_command, warm_up)
 
 HERE = Path(__file__).resolve().parent
 TARGET_RATE_N1000 = 2.5e6
@@ -200,11 +202,13 @@ def main(argv=None) -> int:
     for n in sizes:
         res[f"scaling_N{n}"] = run_child({**inelastic, "n": n})
         save()
-    res["dynamo_scene"] = run_child({"n": 1000, "area_fraction": 0.584, "warmup_time": 1.0,
-                                     "warmup_max_events": 1_000_000, "events": max(events, 5_000_000)
-                                     if not args.quick else events,
-                                     "overrides": ELASTIC_NO_GRAVITY})
+    dynamo_case = {"n": 1000, "area_fraction": 0.584, "warmup_time": 1.0, "warmup_max_events": 1_000_000,
+                   "events": max(events, 5_000_000) if not args.quick else events, "overrides": DYNAMO_SCENE}
+    res["dynamo_scene"] = run_child(dynamo_case)
     save()
+    if not args.quick:
+        res["dynamo_scene_walled"] = run_child({**dynamo_case, "overrides": ELASTIC_NO_GRAVITY})
+        save()
     if not args.quick:
         res["settled_pile"] = run_child({"n": 1000, "area_fraction": 0.8, "warmup_time": 10.0,
                                          "warmup_max_events": 50_000_000, "events": 3_000_000,

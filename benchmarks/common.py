@@ -20,7 +20,8 @@ MEAN_DISK_AREA = math.pi / 4.0 * (1.0**2 + 1.2**2) / 2.0  # 50:50 bidisperse, d 
 POPPED = ("pair", "wall", "corner", "cell", "outlet", "stale")
 COLLISIONS = ("pair", "wall", "corner")
 INELASTIC_GRAVITY = ["box.gravity=1", "collisions.mu=0.8", "collisions.mu_wall=0.5"]  # the scaling box
-ELASTIC_NO_GRAVITY = ["box.gravity=0", "collisions.mu=1", "collisions.mu_wall=1"]  # DynamO's scene
+ELASTIC_NO_GRAVITY = ["box.gravity=0", "collisions.mu=1", "collisions.mu_wall=1"]  # the specialisation box
+DYNAMO_SCENE = [*ELASTIC_NO_GRAVITY, 'box.periodic="xy"']  # DynamO's scene: periodic, no walls
 
 
 # --------------------------------------------------------------------------- child processes

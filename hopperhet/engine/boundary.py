@@ -38,12 +38,13 @@ def build(e) -> SimpleNamespace:
         edge): the cell index, or -1 off the edge of a direction that is not periodic."""
         nx, ny = nx0, ny0
         ok = 1
-        if ti.static(PX):
-            nx = (nx0 + dims.ncx[None]) % dims.ncx[None]
+        ncx, ncy = dims.ncx[None], dims.ncy[None]
+        if ti.static(PX):  # one past an edge at most: a select, not a division
+            nx = ti.select(nx0 < 0, nx0 + ncx, ti.select(nx0 >= ncx, nx0 - ncx, nx0))
         else:
             ok = ti.select((0 <= nx0) & (nx0 < dims.ncx[None]), 1, 0)
         if ti.static(PY):
-            ny = (ny0 + dims.ncy[None]) % dims.ncy[None]
+            ny = ti.select(ny0 < 0, ny0 + ncy, ti.select(ny0 >= ncy, ny0 - ncy, ny0))
         else:
             ok = ti.select((0 <= ny0) & (ny0 < dims.ncy[None]), ok, 0)
         return ti.select(ok != 0, ny * STRIDE + nx, -1)
