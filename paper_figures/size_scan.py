@@ -8,7 +8,8 @@ opening D) the record holds the region A (width and height), v_f, the corrected 
 r_c, xi* and xi_excess* with their jackknife errors, whether r_c is a measured peak
 (``r_c_valid``) or a bound (``r_c_bound``, with the last valid r, ``r_valid_max``), and the
 excess xi(r) - xi_null(r) at r = 0.45 (the paper's r_c) and r = 1 with its errors, so that
-runs of any length of r grid compare at the same r.  Runs whose v_f agree within 10% share a
+runs of any length of r grid compare at the same r, and the recorded span (a run stopped
+before its total time is analysed over the frames it holds, and named so in the caption).  Runs whose v_f agree within 10% share a
 colour; a run scaled in height (region taller than wide by more than 3) is drawn as a square.
 
 The figure (NAME.png, .pdf, .data.npz, .caption.txt): three panels against the region's
@@ -55,12 +56,21 @@ def measure(path: Path) -> dict:
         "results": str(path), "run": res.input_path, "n": config.get("particles", {}).get("n"),
         "width": hopper.get("width"), "opening": hopper.get("opening"),
         "total_time": config.get("run", {}).get("total_time"), "v_f": float(res.v_f_mean),
+        "recorded": [float(res.flow_time[0]), float(res.flow_time[-1])],  # a killed run ends before total_time
         "region": [x0, x1, y0, y1], "region_width": x1 - x0, "region_height": y1 - y0,
         "scaled_in_height": (y1 - y0) > TALL * (x1 - x0),
         **{k: s.get(k) for k in ("r_c", "r_c_err", "xi_star", "xi_star_err", "xi_excess_star",
                                  "xi_excess_star_err", "r_c_valid", "r_c_bound", "r_valid_max")},
         "at_r": {f"{r:g}": _at(res, r) for r in AT_R},
     }
+
+
+def _stopped(row: dict) -> str:
+    """' (stopped at t = ..., recorded from ...)' for a run that ended before its total time."""
+    rec = row.get("recorded")
+    if rec is None or rec[1] >= float(row["total_time"]) - 1e-9:
+        return ""
+    return f" (stopped at t = {rec[1]:.4g}, recorded from {rec[0]:.4g})"
 
 
 def figure(rows: list[dict], stem: Path) -> list[Path]:
@@ -103,8 +113,8 @@ def figure(rows: list[dict], stem: Path) -> list[Path]:
                "run with its jackknife error; circles: regions at most 3 times as tall as wide (the channels scaled in "
                "width, and N = 4000 at W = 40, scaled in width and height), squares: runs scaled in height only. Open markers in the middle and right panels: r_c is not a "
                "measured peak (r_c_valid false) and the value is a bound at the last r where c(r) <= c_max. "
-               "Runs: " + "; ".join(f"N = {r['n']}, W = {r['width']:g}, D = {r['opening']:g}, T = {r['total_time']:g}, "
-                                    f"v_f = {r['v_f']:.2f}" for r in rows) + ".")
+               "Runs: " + "; ".join(f"N = {r['n']}, W = {r['width']:g}, D = {r['opening']:g}, T = {r['total_time']:g}"
+                                    + _stopped(r) + f", v_f = {r['v_f']:.2f}" for r in rows) + ".")
     return save_figure(fig, stem.parent, stem.name, data, caption)
 
 

@@ -29,8 +29,8 @@ from .uncertainty import block_of_origin, jackknife
 Progress = Callable[[str, float], None]
 
 # share of the total run time per stage, for the progress fraction
-_STAGES = (("flow", 0.04), ("relaxation", 0.1), ("coarse", 0.4), ("null", 0.28), ("msd", 0.12), ("chi4", 0.04),
-           ("maps", 0.02))
+_STAGES = (("flow", 0.04), ("relaxation", 0.1), ("coarse", 0.36), ("null", 0.26), ("msd", 0.1), ("chi4", 0.04),
+           ("collisions", 0.08), ("maps", 0.02))
 
 
 class _Reporter:
@@ -261,6 +261,7 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
     chi4 = _chi4(traj, prep, settings, l_values) if settings.chi4_a else None
     chains = None
     if traj.collisions is not None:
+        report.stage("collisions")
         chains = _collision_correlation(traj, prep, settings, tau_c_items, mob["tau_c_mean"], mob["t_cross"],
                                         l_values)
 
