@@ -46,10 +46,10 @@ frame's collision count is a sample: its counting noise is independent from fram
 so it lowers A at every lag k >= 1 by the same factor (A(1) is about 0.5 in the hopper's runs
 at frame lengths 0.005 and 0.05 alike).  The lifetime beyond that noise is the lag time from
 lag 1 until A(k) / A(1) falls to 1/e (for A = rho lambda^k it is -dt / ln lambda whatever the
-noise's rho).  Both depend on the frame length, which sets what
-counts as frequent; compare them across flows at one frame length.  The
-same with the rate above its time-averaged map tells a chain that moves on from a place
-that always collides more (the depth gradient), whose membership never decays.
+noise's rho).  Both depend on the frame length, which sets what counts as frequent: compare
+them across flows at one frame length.  The same with the rate above its time-averaged map
+tells a chain that moves on from a place that always collides more (the depth gradient),
+whose membership never decays.
 """
 from __future__ import annotations
 
@@ -253,6 +253,7 @@ def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, ma
     a = _pearson(total)
     lags = np.arange(max_lag + 1)
     lt = np.asarray(lag_time[: max_lag + 1], dtype=np.float64)
+
     def lives(row):
         """(1/e lag of A, 1/e lag of A / A(1) from lag 1 on)."""
         later = _first_below(lt[1:], row[1:] / row[1], math.exp(-1.0)) - lt[1] if len(row) > 2 else math.nan

@@ -21,7 +21,7 @@ from types import SimpleNamespace
 
 import taichi as ti
 
-#: Fewest cells along a periodic direction (see :func:`image`).
+#: Fewest cells along a periodic direction (so that the minimum image is unambiguous at contact).
 MIN_PERIODIC_CELLS = 3
 
 
