@@ -31,7 +31,9 @@ BOX = ['scene="box"', "particles.n=60", "box.width=10", "run.total_time=1.5", "r
 #: a small hopper (80 disks, W = 8, D = 4) that starts to drain within the run (exits and reflections)
 HOPPER = ['scene="hopper"', "particles.n=80", "hopper.width=8", "hopper.opening=4", "run.total_time=3",
           "run.discard_time=0.5", "run.dt_snap=0.1"]
-CHILD_TIMEOUT_S = 240  # a cold kernel compile of the hopper scene takes up to a minute on a busy machine
+#: a guard against a hung child, not a speed check: a cold compile of the hopper's kernels takes
+#: about a minute on an idle machine and took over four in CI beside the other test worker
+CHILD_TIMEOUT_S = 600
 
 
 def _sets(overrides):
