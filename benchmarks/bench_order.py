@@ -14,7 +14,13 @@ which prepares the renumbered state as at a synchronisation).  The orders:
 * ``hilbert``: along a Hilbert curve through the positions (on a 4096 x 4096 grid), the
   order HOOMD-blue sorts its particles into;
 * ``random``: a seeded random permutation, where a long flow drifts as disks mix (a
-  hopper re-inserts every disk that leaves at a random place on top).
+  hopper re-inserts every disk that leaves at a random place on top);
+* ``random-sorted``: the random permutation, then the engine's own sort into cell order
+  (``sort_disks="always"``: :mod:`hopperhet.engine.ordering`, done by every prepare), what
+  a long large-N run is kept at.
+
+For every order the record also holds ``prepare_s``, one synchronisation's ``prepare`` after
+the timed events (for ``random-sorted`` it includes the sort).
 
 The physics does not depend on the numbering, and without exact time ties neither do the
 events: the record says whether the three orders ran the same event counts.  Each
@@ -35,34 +41,18 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.common import INELASTIC_GRAVITY, ROOT, box_simulation, machine_info, module_command, warm_up
+from hopperhet.engine.ordering import hilbert_index
 
 HERE = Path(__file__).resolve().parent
 
-ORDERS = ("placement", "hilbert", "random")
-
-
-def hilbert_index(order: int, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Distance along the Hilbert curve of the 2^k x 2^k grid (order = 2^k) of integer cells (x, y)."""
-    x, y = x.astype(np.int64).copy(), y.astype(np.int64).copy()
-    d = np.zeros_like(x)
-    s = order // 2
-    while s > 0:
-        rx = (x & s) > 0
-        ry = (y & s) > 0
-        d += s * s * ((3 * rx.astype(np.int64)) ^ ry.astype(np.int64))
-        flip = ~ry & rx  # rotate the quadrant so that the curve's pieces join
-        x = np.where(flip, s - 1 - x, x)
-        y = np.where(flip, s - 1 - y, y)
-        x, y = np.where(~ry, y, x), np.where(~ry, x, y)
-        s //= 2
-    return d
+ORDERS = ("placement", "hilbert", "random", "random-sorted")
 
 
 def permutation(order: str, pos: np.ndarray) -> np.ndarray:
     n = len(pos)
     if order == "placement":
         return np.arange(n)
-    if order == "random":
+    if order in ("random", "random-sorted"):
         return np.random.default_rng(1).permutation(n)
     grid = 1 << 12
     lo, hi = pos.min(axis=0), pos.max(axis=0)
@@ -78,7 +68,8 @@ def child(order: str, n: int, events: int) -> dict:
     st = e.get_state()
     perm = permutation(order, np.asarray(st["pos"]))
     e.rebind(dataclasses.replace(e.spec, radius=np.asarray(e.spec.radius)[perm],
-                                 mass=np.asarray(e.spec.mass)[perm]))
+                                 mass=np.asarray(e.spec.mass)[perm],
+                                 sort_disks="always" if order == "random-sorted" else "never"))
     renumbered = dict(st)
     for key in ("pos", "vel", "present", "ncoll", "reins_total"):
         renumbered[key] = np.asarray(st[key])[perm]
@@ -90,9 +81,14 @@ def child(order: str, n: int, events: int) -> dict:
     ran = e.run(math.inf, events)
     w1, u1 = time.perf_counter(), time.process_time()
     c1 = e.event_counts()
+    t = float(e.clock[None])
+    e.synchronise(t)
+    p0 = time.perf_counter()
+    e.prepare(t)
+    prepare_s = time.perf_counter() - p0
     return {"order": order, "n": n, "events_run": ran, "wall_s": w1 - w0, "cpu_s": u1 - u0,
             "ns_per_event": 1e9 * (w1 - w0) / ran, "by_kind": {k: c1[k] - c0[k] for k in c1},
-            "clock": float(e.clock[None])}
+            "clock": t, "prepare_s": prepare_s}
 
 
 def main(argv=None) -> int:

@@ -64,7 +64,7 @@ UNITS = {
     "hopper.keep_exit_velocity": "-", "hopper.initial_packing": "1", "hopper.clog_time": "sqrt(d_s/g)",
     "run.total_time": "sqrt(d_s/g)", "run.discard_time": "sqrt(d_s/g)", "run.dt_snap": "sqrt(d_s/g)",
     "run.seed": "-", "run.batch_events": "events", "run.zeno_events": "events",
-    "run.checkpoint_interval": "sqrt(d_s/g)", "run.cell_capacity": "disks",
+    "run.checkpoint_interval": "sqrt(d_s/g)", "run.cell_capacity": "disks", "run.sort_disks": "-",
 }
 
 
@@ -278,6 +278,11 @@ class Run:
     up to dt_snap checkpoints every synchronisation) and at the end.  ``cell_capacity`` is the
     number of disks one cell of the engine's cell list holds (0: the most that hard disks can
     pack into it, :func:`hopperhet.engine.engine.packing_capacity`); results do not depend on it.
+    ``sort_disks``: whether the engine re-sorts the disks in memory into cell order at every
+    synchronisation (:mod:`hopperhet.engine.ordering`; ``auto``: above SORT_MIN_N disks, where
+    it pays); a disk keeps its index in the files either way.  In the tests (a box and a hopper)
+    the sorted run's frames are bitwise the unsorted run's; an exact tie between two events'
+    times, which the calendar breaks by place in memory, could make them differ.
     """
 
     total_time: float = 1000.0
@@ -288,6 +293,7 @@ class Run:
     zeno_events: int = 100_000
     checkpoint_interval: float = 1.0
     cell_capacity: int = 0
+    sort_disks: str = "auto"
 
     def __post_init__(self):
         _coerce_floats(self)
@@ -299,6 +305,11 @@ class Run:
         _check_int("run.zeno_events", self.zeno_events, 10, 2**40)
         _check_range("run.checkpoint_interval", self.checkpoint_interval, 0.0, 1e9)
         _check_int("run.cell_capacity", self.cell_capacity, 0, 4096)
+        from hopperhet.engine.ordering import SORT_CHOICES, SORT_MIN_N
+
+        ALLOWED.setdefault("run.sort_disks", f"one of {', '.join(SORT_CHOICES)} (auto: above {SORT_MIN_N} disks)")
+        if self.sort_disks not in SORT_CHOICES:
+            raise ConfigError("run.sort_disks", self.sort_disks, f"one of {', '.join(SORT_CHOICES)}")
 
     @property
     def checkpoint_every(self) -> int:

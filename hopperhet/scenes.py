@@ -63,7 +63,7 @@ def build_scene(config: SimulationConfig, *, general: bool = False) -> Scene:
         mu=c.mu, mu_wall=c.mu_wall, wall_normal_restitution=c.wall_normal_restitution, v_cut=c.v_cut,
         v_min_wall=c.v_min_wall, v_min_pair=c.v_min_pair, p_reflect=h.p_reflect, insert_height=h.insert_height,
         keep_exit_velocity=h.keep_exit_velocity, seed=config.run.seed, zeno_events=config.run.zeno_events,
-        cell_capacity=config.run.cell_capacity,
+        cell_capacity=config.run.cell_capacity, sort_disks=config.run.sort_disks,
         general=general, events=events,
     )
     return Scene(spec, species, diameter, mass, pos, vel, region)

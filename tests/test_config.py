@@ -96,7 +96,7 @@ def test_config_command_lists_keys_and_prints_a_default_toml():
     lines = out.output.splitlines()
     assert lines[0].split() == ["key", "default", "unit", "allowed", "default", "is"]
     assert any(ln.split()[:3] == ["hopper.width", f"{SimulationConfig().hopper.width:g}", "d_s"] for ln in lines)
-    assert sum(ln.startswith("run.") for ln in lines) == 8 and "hopper.width:" in out.output  # its assumption
+    assert sum(ln.startswith("run.") for ln in lines) == 9 and "hopper.width:" in out.output  # its assumption
     bad = CliRunner().invoke(app, ["config", "hopper.widht"])
     assert bad.exit_code == 2 and "hopper.widht" in bad.output
     toml = CliRunner().invoke(app, ["config", "--toml"])

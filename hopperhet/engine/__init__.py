@@ -10,6 +10,8 @@
 - :mod:`.dynamics`   free flight on parabolas, advancing a disk to a time
 - :mod:`.cells`      the cell grid and its lists
 - :mod:`.calendar`   the tournament tree over the next event times
+- :mod:`.ordering`   the order of the disks in memory (cell order along a Hilbert curve), the
+                     re-sort at synchronisations of large scenes (NumPy, between batches)
 - :mod:`.kernels`    the kernels (event loop, synchronisation, prediction), assembled from the
                      families the scene has
 - :mod:`.engine`     the state (fields), runtime parameters and the Python driver

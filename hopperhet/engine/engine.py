@@ -29,6 +29,12 @@ SERIAL_SYNC_MAX_N disks, where a parallel launch costs more than the work): the 
 ``prepare`` is a pure function of the arrays :meth:`EventEngine.get_state` returns, which
 makes every synchronisation an exact restart point.
 
+Above SORT_MIN_N disks (``EngineSpec.sort_disks``) every ``prepare`` first re-sorts the disks
+in memory into cell order (:mod:`.ordering`, a pure function of the state).  The fields then
+hold disk ``ident[k]`` at place k; every method of the driver takes and returns disks by
+identity (the files' index), so the sort is invisible outside the engine, except in the cell
+lists, which hold places.
+
 Scene features are compile-time (``ti.static``): no gravity arithmetic without gravity, no
 inelastic branch when every restitution is 1, no corner, outlet or periodic-image code where
 there is none.
@@ -45,6 +51,7 @@ from hopperhet import rng
 from hopperhet.errors import SimulationError
 from hopperhet.engine import boundary
 from hopperhet.engine import events as ev
+from hopperhet.engine.ordering import SORT_CHOICES, SORT_MIN_N, cell_order
 from hopperhet.geometry import SceneGeometry
 
 
@@ -152,6 +159,7 @@ class EngineSpec:
     zeno_events: int = 100_000
     inelastic: Optional[bool] = None
     general: bool = False  # compile every feature in (for the specialisation benchmark)
+    sort_disks: str = "auto"  # re-sort into cell order at each prepare: auto (above SORT_MIN_N disks), always, never
     events: Optional[tuple[str, ...]] = None  # the event families, in prediction order; None: default_families
 
     @property
@@ -204,6 +212,11 @@ RUNTIME_SIZES = ("n", "ncx", "ncy", "cap", "zeno")
 #: or a min/max, so either way gives bitwise the same state.
 SERIAL_SYNC_MAX_N = 8192
 
+#: The per-disk fields a disk takes along when it moves place in a sort; the predictions, cell
+#: lists and calendar are rebuilt from them by the prepare that follows.
+SORTED_FIELDS = ("pos", "vel", "t_loc", "radius", "mass", "present", "ncoll", "coll_since", "reins_total",
+                 "reins_since")
+
 
 def serial_sync(n: int) -> bool:
     """Whether an engine of n disks serializes its synchronisation loops (see SERIAL_SYNC_MAX_N)."""
@@ -228,7 +241,7 @@ class EventEngine:
     #: compiled kernels (:meth:`compile_key`).
     RUNTIME_FIELDS = frozenset({"geometry", "radius", "mass", "seed", "gravity", "mu", "mu_wall",
                                 "wall_normal_restitution", "v_cut", "v_min_wall", "v_min_pair", "p_reflect",
-                                "insert_height", "cell_capacity", "zeno_events"})
+                                "insert_height", "cell_capacity", "zeno_events", "sort_disks"})
 
     @staticmethod
     def sizes(spec: EngineSpec) -> dict:
@@ -287,18 +300,31 @@ class EventEngine:
         self._build_kernels()
 
     def _set_spec(self, spec: EngineSpec) -> None:
+        if spec.sort_disks not in SORT_CHOICES:
+            raise ValueError(f"sort_disks = {spec.sort_disks!r}: expected one of {', '.join(SORT_CHOICES)}")
         self.spec = spec
         z = self.sizes(spec)
         self.n, self.ncx, self.ncy, self.cap = z["n"], z["ncx"], z["ncy"], z["cap"]
+        self.sorting = spec.sort_disks == "always" or (spec.sort_disks == "auto" and self.n > SORT_MIN_N)
+        self.ident = np.arange(self.n)  # the disk at each place (the identity until a sort)
         self.cell_w, self.cell_h = z["cell_w"], z["cell_h"]
         self.n_cells = self.ncx * self.ncy
 
     def disk_array(self, name: str) -> np.ndarray:
-        """A per-disk field's values for the scene's n disks (the field holds P entries)."""
-        return getattr(self, name).to_numpy()[: self.n]
+        """A per-disk field's values for the scene's n disks, by identity (the field holds P
+        entries, in place order)."""
+        return self._by_identity(getattr(self, name).to_numpy()[: self.n])
+
+    def _by_identity(self, a: np.ndarray) -> np.ndarray:
+        """Per-place values [n, ...] reordered by identity."""
+        if not self.sorting:
+            return a
+        out = np.empty_like(a)
+        out[self.ident] = a
+        return out
 
     def _put(self, name: str, values, dtype) -> None:
-        """Fill a per-disk field from n values (the entries past n zeroed)."""
+        """Fill a per-disk field from n values in place order (the entries past n zeroed)."""
         a = np.zeros((self.P, 2) if name in ("pos", "vel") else (self.P,), dtype=dtype)
         a[: self.n] = np.asarray(values, dtype=dtype).reshape((self.n,) + a.shape[1:])
         getattr(self, name).from_numpy(a)
@@ -409,6 +435,9 @@ class EventEngine:
     def set_state(self, s: dict, *, surface: Optional[float] = None) -> None:
         """Restore a state from :meth:`get_state` (or :meth:`load`) and prepare it (``surface``:
         as for :meth:`prepare`)."""
+        self.ident = np.arange(self.n)  # the state comes by identity: place k holds disk k until prepare sorts
+        self._put("radius", self.spec.radius, np.float64)
+        self._put("mass", self.spec.mass, np.float64)
         self._put("pos", s["pos"], np.float64)
         self._put("vel", s["vel"], np.float64)
         self.t_loc.fill(float(s["t"]))
@@ -434,7 +463,7 @@ class EventEngine:
         return {
             "pos": self.disk_array("pos"), "vel": self.disk_array("vel"), "t": float(self.clock[None]),
             "present": self.disk_array("present"), "ncoll": self.disk_array("ncoll"),
-            "reins_total": self.disk_array("reins_total"), "queue": self.disk_array("queue"),
+            "reins_total": self.disk_array("reins_total"), "queue": self.ident[self.queue.to_numpy()[: self.n]],
             "q_head": int(self.q_head[None]), "q_len": int(self.q_len[None]),
             "rng_counter": self.rng_counter.to_numpy(), "counts": self.counts.to_numpy(),
             "dissipated": float(self.dissipated[None]), "max_overlap": float(self.max_overlap[None]),
@@ -455,8 +484,39 @@ class EventEngine:
                 y = float(self.scan[2])
             if math.isfinite(y):
                 self.par.surface[None] = y
+        if self.sorting:
+            self._sort()
         self._prepare_all(t)
         self._check_status()
+
+    def _sort(self) -> None:
+        """Move the disks into cell order (:func:`.ordering.cell_order`), each with its per-disk
+        fields (SORTED_FIELDS), and the queue's entries with them; ``prepare`` goes on from there."""
+        n = self.n
+        g = self.spec.geometry
+        order = cell_order(self.pos.to_numpy()[:n], self.present.to_numpy()[:n], self.ident, g.lo,
+                           (self.cell_w, self.cell_h), self.ncx, self.ncy)
+        if np.array_equal(order, np.arange(n)):
+            return
+        for name in SORTED_FIELDS:
+            field = getattr(self, name)
+            a = field.to_numpy()
+            a[:n] = a[:n][order]
+            field.from_numpy(a)
+        place = np.empty(n, np.int32)
+        place[order] = np.arange(n, dtype=np.int32)  # where each place's disk went
+        q = self.queue.to_numpy()
+        q[:n] = place[q[:n]]
+        self.queue.from_numpy(q)
+        self.ident = self.ident[order]
+
+    def _place(self, disks) -> np.ndarray:
+        """The places of the disks named by identity."""
+        if not self.sorting:
+            return np.asarray(disks)
+        place = np.empty(self.n, np.int64)
+        place[self.ident] = np.arange(self.n)
+        return place[np.asarray(disks)]
 
     def repredict(self, disks) -> None:
         """Predict the next event of each listed disk again, at the engine's clock, and update
@@ -464,9 +524,10 @@ class EventEngine:
         its two kernels).  Right after :meth:`prepare` every event stays as it was, bit for bit
         (the same inputs); at other times it moves the listed disks' predictions to the clock,
         which is valid but changes the trajectory in the last bits."""
-        order = np.ascontiguousarray(disks, dtype=np.int32)
+        order = np.asarray(disks)
         if order.size and (order.min() < 0 or order.max() >= self.n):
             raise ValueError(f"repredict: disk indices must lie in [0, {self.n - 1}]")
+        order = np.ascontiguousarray(self._place(order), dtype=np.int32)
         self._predict_listed(float(self.clock[None]), order)
         self._calendar_listed(order)
         self._check_status()
@@ -501,13 +562,18 @@ class EventEngine:
                "counts": np.empty(ev.N_COUNTS, np.int64)}
         self._export_frame(out["pos"], out["vel"], out["present"], out["collisions"], out["reinsertions"],
                            out["counts"])
+        for key in ("pos", "vel", "present", "collisions", "reinsertions"):
+            out[key] = self._by_identity(out[key])
         return out
 
     def _check_status(self) -> None:
         if int(self.status[0]) == 0:  # one element read (to_numpy is a parallel launch, ~0.15 ms)
             return
         st = self.status.to_numpy()
-        code, i, j, kind = (int(x) for x in st)
+        code, i, j, kind = (int(x) for x in st)  # i, and j for a pair, are places
+        i = self._identity_of(i)
+        if kind == ev.PAIR:
+            j = self._identity_of(j)
         disks = [i] + ([j] if kind == ev.PAIR and j >= 0 else [])
         if code == ev.ERR_CELL_OVERFLOW:  # j is the full cell (fail(ERR_CELL_OVERFLOW, disk, cell, 0))
             where = (f"disk {i} entering cell {j} (column {j % self.STRIDE}, row {j // self.STRIDE}), already holding "
@@ -518,18 +584,24 @@ class EventEngine:
         raise EngineError(code, msg, self.dump(disks))
 
     def dump(self, disks: list[int]) -> dict:
-        """State of the named disks, for error reports."""
+        """State of the disks named by identity, for error reports."""
         out = {}
-        for i in disks:
-            if 0 <= i < self.n:
-                out[int(i)] = {
+        for d in disks:
+            if 0 <= d < self.n:
+                i = int(self._place([d])[0])
+                out[int(d)] = {
                     "pos": self.pos[i].to_numpy().tolist(), "vel": self.vel[i].to_numpy().tolist(),
                     "t_local": float(self.t_loc[i]), "radius": float(self.radius[i]),
                     "present": int(self.present[i]), "cell": int(self.disk_cell[i]),
                     "next_event": (float(self.ev_time[i]), ev.NAMES.get(int(self.ev_kind[i]), "none"),
-                                   int(self.ev_partner[i])),
+                                   self._identity_of(int(self.ev_partner[i]))
+                                   if int(self.ev_kind[i]) == ev.PAIR else int(self.ev_partner[i])),
                 }
         return out
+
+    def _identity_of(self, place: int) -> int:
+        """The disk at a place (a value outside [0, n), such as -1, unchanged)."""
+        return int(self.ident[place]) if 0 <= place < self.n else place
 
     def event_counts(self) -> dict[str, int]:
         c = self.counts.to_numpy()
