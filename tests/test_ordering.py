@@ -5,6 +5,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hopperhet.config import ConfigError, SimulationConfig
+from hopperhet.engine import events as ev
 from hopperhet.engine.ordering import cell_order, hilbert_index
 from hopperhet.simulation import Simulation
 
@@ -71,8 +72,8 @@ def _check_cells_by_place(e):
 def test_a_sorted_box_runs_the_unsorted_trajectory_by_identity(taichi_runtime):
     """Without exact time ties the order in memory changes nothing: the frames, read by disk
     identity, are bitwise the unsorted run's, and the disks did move place."""
+    b = _frames(_box("never"), 6)[1]  # its simulation gone, the next one re-binds its engine (one compile)
     sorted_sim, a = _frames(_box("always"), 6)
-    _, b = _frames(_box("never"), 6)
     assert not np.array_equal(sorted_sim.engine.ident, np.arange(400))
     for fa, fb in zip(a, b):
         for key in ("pos", "vel", "present", "collisions", "counts"):
@@ -88,6 +89,7 @@ def test_the_queue_follows_its_disks_through_a_sort(taichi_runtime):
     sim = Simulation(_box("never"))
     sim.start()
     base = sim.engine.get_state()
+    del sim  # each simulation below re-binds the one engine
     out = {}
     for mode in ("never", "always"):
         s = Simulation(_box(mode))
@@ -100,6 +102,7 @@ def test_the_queue_follows_its_disks_through_a_sort(taichi_runtime):
         state["q_head"], state["q_len"] = 0, 3
         s.engine.set_state(state)
         out[mode] = s.engine.get_state()
+        del s
     for key in ("pos", "present", "queue", "q_head", "q_len"):
         assert np.array_equal(out["always"][key], out["never"][key]), key
 
@@ -107,3 +110,31 @@ def test_the_queue_follows_its_disks_through_a_sort(taichi_runtime):
 def test_sort_disks_is_checked():
     with pytest.raises(ConfigError, match="run.sort_disks.*auto, always, never"):
         SimulationConfig().with_overrides(['run.sort_disks="hilbert"'])
+
+
+def test_a_sorted_hopper_resumes_bitwise_and_runs_the_unsorted_frames(taichi_runtime):
+    """Exits, reflections and re-insertions under the sort: the frames by identity equal the
+    unsorted run's, and a run restored from a sorted mid-run state equals the uninterrupted one."""
+    hopper = ['scene="hopper"', "particles.n=80", "hopper.width=8", "hopper.opening=4", "run.total_time=3",
+              "run.discard_time=0", "run.dt_snap=0.1"]
+    cfg = {m: SimulationConfig().with_overrides(hopper + [f'run.sort_disks="{m}"']) for m in ("always", "never")}
+    sim, sorted_frames = _frames(cfg["always"], 15)
+    state = sim.engine.get_state()
+    for k in range(16, 31):
+        sim.advance(k)
+        sorted_frames.append(sim.frame())
+        sim.prepare(k)
+    del sim  # each simulation below re-binds the one engine (one compile in all)
+    plain = _frames(cfg["never"], 30)[1]
+    assert sorted_frames[-1]["counts"][ev.EXIT] > 0
+    again = Simulation(cfg["always"])
+    again.restore(state, 15)
+    for k in range(16, 31):
+        again.advance(k)
+        fr = again.frame()
+        again.prepare(k)
+        for key in ("pos", "vel", "present", "collisions", "reinsertions", "counts"):
+            assert np.array_equal(fr[key], sorted_frames[k - 1][key], equal_nan=True), (k, key)
+    for fa, fb in zip(sorted_frames, plain):
+        for key in ("pos", "vel", "present", "collisions", "reinsertions", "counts"):
+            assert np.array_equal(fa[key], fb[key], equal_nan=True), key
