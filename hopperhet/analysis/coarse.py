@@ -91,12 +91,8 @@ def _kernels(shift: bool):
         p - lo <= 2h (its top edge is clamp(c + h, lo + 2h, hi) and p <= hi), and p < c iff
         c - p <= h or hi - p <= 2h; once 2h >= hi - lo (the box spans [lo, hi]) both hold.
         """
-        res = 0.0
-        if p >= c:
-            res = ti.min(p - c, 0.5 * (p - lo))
-        else:
-            res = ti.min(c - p, 0.5 * (hi - p))
-        return res
+        # a select, not a branch: p >= c is a coin toss over a centre's neighbours
+        return ti.select(p >= c, ti.min(p - c, 0.5 * (p - lo)), ti.min(c - p, 0.5 * (hi - p)))
 
     @ti.kernel
     def coarse_grain_chunk(pos: nd(dtype=ti.f64, ndim=2), tau: nd(dtype=ti.f64, ndim=2),
@@ -199,34 +195,35 @@ def _kernels(shift: bool):
                               with_hist: ti.i32, with_null: ti.i32):
         n_o, nl, nr = dev2.shape[0], dev2.shape[1], dev2.shape[2]
         nb = hist.shape[2]
-        # one (origin, l) per work item, its centres summed in order: each item owns its rows
-        # dev2[o, b, :] and null2[o, b, :] (deterministic, no atomics).  Taichi's CPU range-for
-        # hands out iterations in blocks of hundreds, so the loop runs over PAD slots per item
-        # (all but the first empty) to spread the items over every thread.
-        for p in range(n_o * nl * PAD):
+        # one l per work item, over the chunk's origins in order and each origin's centres in
+        # order: each item owns its rows dev2[:, b, :], null2[:, b, :] and hist[:, b, :], so
+        # the sums are deterministic and the histogram needs no atomics.  Taichi's CPU
+        # range-for hands out iterations in blocks of hundreds, so the loop runs over PAD
+        # slots per item (all but the first empty) to spread the items over every thread.
+        for p in range(nl * PAD):
             if p % PAD == 0:
-                o = p // (nl * PAD)
-                b = (p // PAD) % nl
-                t = first_origin + o
-                for q in range(nr):
-                    dev2[o, b, q] = 0.0
-                    null2[o, b, q] = 0.0
-                for k in range(offsets[t], offsets[t + 1]):
-                    c = k - first
-                    for q in range(ncross[k]):
-                        dev = values[b, c, q] - tau_bar[t, q]
-                        dev2[o, b, q] += dev * dev
-                        # E over permutations of the box mean's squared deviation: n of the origin's
-                        # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1))
-                        if with_null != 0:
-                            m = n_unc[t, q]
-                            n = used[b, c, q + 1]
-                            if m > 1 and n > 0:
-                                null2[o, b, q] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
-                        if with_hist != 0:
-                            ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
-                            ib = ti.min(ti.max(ib, 0), nb - 1)
-                            ti.atomic_add(hist[q, b, ib], 1)  # integer counts: any order gives the same
+                b = p // PAD
+                for o in range(n_o):
+                    t = first_origin + o
+                    for q in range(nr):
+                        dev2[o, b, q] = 0.0
+                        null2[o, b, q] = 0.0
+                    for k in range(offsets[t], offsets[t + 1]):
+                        c = k - first
+                        for q in range(ncross[k]):
+                            dev = values[b, c, q] - tau_bar[t, q]
+                            dev2[o, b, q] += dev * dev
+                            # E over permutations of the box mean's squared deviation: n of the origin's
+                            # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1))
+                            if with_null != 0:
+                                m = n_unc[t, q]
+                                n = used[b, c, q + 1]
+                                if m > 1 and n > 0:
+                                    null2[o, b, q] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
+                            if with_hist != 0:
+                                ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
+                                ib = ti.min(ti.max(ib, 0), nb - 1)
+                                hist[q, b, ib] = hist[q, b, ib] + 1  # this item's row: no atomic
 
     return coarse_grain_chunk, accumulate_deviations
 
@@ -353,8 +350,10 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     den = np.zeros((n_blocks, nr))
     hist = np.zeros((nr, nl, nbins), np.int64)
     chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
-    out = np.empty((nl, chunk_cap, nr))
-    cnt = np.empty((nl, chunk_cap, nr + 1), np.int32)
+    # one spare centre per l, so that a centre's rows for successive l do not lie a multiple of
+    # 4 KiB apart (4096 centres x 30 r x 8 bytes), where they would compete for one L1 set
+    out = np.empty((nl, chunk_cap + 1, nr))
+    cnt = np.empty((nl, chunk_cap + 1, nr + 1), np.int32)
     run = np.empty((chunk_cap, 2, nr))
     args = _common_args(tau, ncross, origins, l_half, region)
     values_kernel, deviations_kernel = _kernels(_shift(box, region))
