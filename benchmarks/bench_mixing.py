@@ -17,13 +17,17 @@ distance in space between disks that are neighbours in memory (places k and k + 
 diameter in cell order, a third of the box when mixed).  The summary compares the event rate
 (events per wall second, the sort's own cost included) over the first and the last 20 time
 units after t = 10 (the fill settles before), and the fraction of disks re-inserted at least
-once.  Results go to ``benchmarks/results/mixing.json`` with the machine and versions.
+once.  The two modes run the same trajectory (the sort changes no event), so their rates at
+equal t compare the order in memory alone.  Results go to ``benchmarks/results/mixing.json``
+with the machine and versions; each child also streams its rows to :func:`rows_path` as it
+goes, so a run cut short keeps what it measured.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,6 +39,11 @@ HERE = Path(__file__).resolve().parent
 DT = 0.5
 WINDOW = 20.0  # time units at the start (after SETTLE) and at the end whose rates are compared
 SETTLE = 10.0
+
+
+def rows_path(mode: str) -> Path:
+    """Where a child streams its rows as it goes (JSON lines), so that a run cut short keeps them."""
+    return Path(tempfile.gettempdir()) / f"hopperhet_bench_mixing_{mode}.jsonl"
 
 
 def child(mode: str, n: int, width: float, opening: float, total_time: float) -> dict:
@@ -52,15 +61,18 @@ def child(mode: str, n: int, width: float, opening: float, total_time: float) ->
     e = sim.engine
     rows = []
     w0 = time.perf_counter()
-    for k in range(1, cfg.run.n_sync + 1):
-        sim.advance(k)
-        fr = sim.frame()
-        sim.prepare(k)
-        c = e.event_counts()
-        pos = fr["pos"][e.ident]  # in place order: the order in memory
-        gap = np.linalg.norm(np.diff(pos, axis=0), axis=1)
-        rows.append({"t": k * DT, "wall_s": time.perf_counter() - w0, "events": sum(c[x] for x in POPPED),
-                     "exited": c["exited"], "memory_neighbour_distance": float(np.nanmean(gap))})
+    with open(rows_path(mode), "w", encoding="utf-8") as stream:  # kept if the run is cut short
+        for k in range(1, cfg.run.n_sync + 1):
+            sim.advance(k)
+            fr = sim.frame()
+            sim.prepare(k)
+            c = e.event_counts()
+            pos = fr["pos"][e.ident]  # in place order: the order in memory
+            gap = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+            rows.append({"t": k * DT, "wall_s": time.perf_counter() - w0, "events": sum(c[x] for x in POPPED),
+                         "exited": c["exited"], "memory_neighbour_distance": float(np.nanmean(gap))})
+            stream.write(json.dumps(rows[-1]) + "\n")
+            stream.flush()
     reinserted = float(np.mean(e.disk_array("reins_total") > 0))
     return {"mode": mode, "sorting": bool(e.sorting), "compile_s": t_compile, "rows": rows,
             "fraction_reinserted": reinserted}

@@ -59,8 +59,11 @@ from .origins import Origins
 from .relaxation import mean_per_origin, segment_sum
 
 
-#: Empty loop slots per work item of :func:`_kernels`' deviation pass (load balance only).
-PAD = 16
+#: Loop slots per work item of :func:`_kernels`' deviation pass, one used and the rest empty
+#: (load balance only): its nl items (41 for a paper record) become some thousands of
+#: iterations, enough for Taichi's CPU range-for, which hands them out in blocks of hundreds,
+#: to spread them over every thread.
+PAD = 128
 
 
 @functools.cache
@@ -197,9 +200,7 @@ def _kernels(shift: bool):
         nb = hist.shape[2]
         # one l per work item, over the chunk's origins in order and each origin's centres in
         # order: each item owns its rows dev2[:, b, :], null2[:, b, :] and hist[:, b, :], so
-        # the sums are deterministic and the histogram needs no atomics.  Taichi's CPU
-        # range-for hands out iterations in blocks of hundreds, so the loop runs over PAD
-        # slots per item (all but the first empty) to spread the items over every thread.
+        # the sums are deterministic and the histogram needs no atomics (PAD: load balance).
         for p in range(nl * PAD):
             if p % PAD == 0:
                 b = p // PAD
