@@ -23,7 +23,7 @@ For every order the record also holds ``prepare_s``, one synchronisation's ``pre
 the timed events (for ``random-sorted`` it includes the sort).
 
 The physics does not depend on the numbering, and without exact time ties neither do the
-events: the record says whether the three orders ran the same event counts.  Each
+events: the record says whether every order ran the same event counts.  Each
 (order, N, repeat) is a fresh child process, alternating orders.  Results go to
 ``benchmarks/results/order.json`` with the machine and versions.
 """
