@@ -26,14 +26,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import POPPED, ROOT, machine_info, module_command
+from benchmarks.common import POPPED, child_json, machine_info
 
 HERE = Path(__file__).resolve().parent
 DT = 0.5
@@ -118,12 +117,8 @@ def main(argv=None) -> int:
               "scene": {"n": args.n, "width": args.width, "opening": args.opening, "time": args.time, "dt_sync": DT},
               "runs": {}, "summary": {}}
     for mode in args.modes.split(","):
-        p = subprocess.run(module_command("bench_mixing", "--child", mode, args.n, args.width, args.opening, args.time),
-                           capture_output=True, text=True, cwd=str(ROOT))
-        lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
-        if p.returncode != 0 or not lines:
-            raise RuntimeError(f"child {mode}: exit {p.returncode}\n{p.stderr[-3000:]}")
-        run = json.loads(lines[-1])
+        run = child_json("bench_mixing", "--child", mode, args.n, args.width, args.opening, args.time,
+                         what=f"child {mode}")
         record["runs"][mode] = run
         s = record["summary"][mode] = summarise(run)
         print(f"{mode:6s} (sorting {s['sorting']}): {s['ns_per_event_start']:.0f} ns per event over t = "

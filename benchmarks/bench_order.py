@@ -34,13 +34,12 @@ import dataclasses
 import json
 import math
 import statistics
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import INELASTIC_GRAVITY, ROOT, box_simulation, machine_info, module_command, warm_up
+from benchmarks.common import INELASTIC_GRAVITY, box_simulation, child_json, machine_info, warm_up
 from hopperhet.engine.ordering import hilbert_index
 
 HERE = Path(__file__).resolve().parent
@@ -108,12 +107,7 @@ def main(argv=None) -> int:
         runs = {o: [] for o in ORDERS}
         for _ in range(args.repeats):
             for o in ORDERS:
-                p = subprocess.run(module_command("bench_order", "--child", o, n, int(args.events)),
-                                   capture_output=True, text=True, cwd=str(ROOT))
-                lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
-                if p.returncode != 0 or not lines:
-                    raise RuntimeError(f"child {o} N = {n}: exit {p.returncode}\n{p.stderr[-3000:]}")
-                runs[o].append(json.loads(lines[-1]))
+                runs[o].append(child_json("bench_order", "--child", o, n, int(args.events), what=f"child {o} N = {n}"))
         med = {o: statistics.median(r["ns_per_event"] for r in runs[o]) for o in ORDERS}
         same = len({json.dumps(r["by_kind"], sort_keys=True) for o in ORDERS for r in runs[o]}) == 1
         record["results"][f"N{n}"] = {"runs": runs, "median_ns_per_event": med, "same_events_in_every_order": same}

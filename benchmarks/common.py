@@ -31,6 +31,18 @@ def module_command(module: str, *args) -> list[str]:
     return [sys.executable, "-m", f"benchmarks.{module}", *(str(a) for a in args)]
 
 
+def child_json(module: str, *args, what: str) -> dict:
+    """Run :func:`module_command` (``module``, ``args``) from ROOT and return the last JSON object
+    it printed; RuntimeError naming ``what`` with its exit code and stderr's tail if it failed."""
+    import json
+
+    p = subprocess.run(module_command(module, *args), capture_output=True, text=True, cwd=str(ROOT))
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("{")]
+    if p.returncode != 0 or not lines:
+        raise RuntimeError(f"{what}: exit {p.returncode}\n{p.stderr[-3000:]}")
+    return json.loads(lines[-1])
+
+
 # --------------------------------------------------------------------------- machine record
 def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo), else what :mod:`platform` knows."""

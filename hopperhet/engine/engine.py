@@ -435,9 +435,10 @@ class EventEngine:
     def set_state(self, s: dict, *, surface: Optional[float] = None) -> None:
         """Restore a state from :meth:`get_state` (or :meth:`load`) and prepare it (``surface``:
         as for :meth:`prepare`)."""
-        self.ident = np.arange(self.n)  # the state comes by identity: place k holds disk k until prepare sorts
-        self._put("radius", self.spec.radius, np.float64)
-        self._put("mass", self.spec.mass, np.float64)
+        if self.sorting:  # the state comes by identity: place k holds disk k until prepare sorts
+            self.ident = np.arange(self.n)
+            self._put("radius", self.spec.radius, np.float64)
+            self._put("mass", self.spec.mass, np.float64)
         self._put("pos", s["pos"], np.float64)
         self._put("vel", s["vel"], np.float64)
         self.t_loc.fill(float(s["t"]))
@@ -494,15 +495,14 @@ class EventEngine:
         fields (SORTED_FIELDS), and the queue's entries with them; ``prepare`` goes on from there."""
         n = self.n
         g = self.spec.geometry
-        order = cell_order(self.pos.to_numpy()[:n], self.present.to_numpy()[:n], self.ident, g.lo,
-                           (self.cell_w, self.cell_h), self.ncx, self.ncy)
+        fields = {name: getattr(self, name).to_numpy() for name in SORTED_FIELDS}  # each read once
+        order = cell_order(fields["pos"][:n], fields["present"][:n], self.ident, g.lo, (self.cell_w, self.cell_h),
+                           self.ncx, self.ncy)
         if np.array_equal(order, np.arange(n)):
             return
-        for name in SORTED_FIELDS:
-            field = getattr(self, name)
-            a = field.to_numpy()
+        for name, a in fields.items():
             a[:n] = a[:n][order]
-            field.from_numpy(a)
+            getattr(self, name).from_numpy(a)
         place = np.empty(n, np.int32)
         place[order] = np.arange(n, dtype=np.int32)  # where each place's disk went
         q = self.queue.to_numpy()
