@@ -73,7 +73,7 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
     at_prepare = [f for f in families if f.at_prepare is not None]
     position_at, velocity_at, advance, grav = core.position_at, core.velocity_at, core.advance, core.grav
     cell_of, block_cell, cell_insert = core.cell_of, core.block_cell, core.cell_insert
-    settle, tree_update = cal.settle, cal.tree_update
+    settle, tree_update, tree_update_winner = cal.settle, cal.tree_update, cal.tree_update_winner
     image = core.bnd.image
 
     @ti.func
@@ -148,7 +148,10 @@ def build(e) -> SimpleNamespace:  # noqa: C901 - the kernels share the families'
                     d = i if k == 0 else j
                     if d >= 0:
                         predict(d, t)
-                        tree_update(d)
+                        if k == 0:  # the disk popped: it won at every node of its path
+                            tree_update_winner(d)
+                        else:
+                            tree_update(d)
         return n
 
     @ti.kernel
