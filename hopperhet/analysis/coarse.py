@@ -56,7 +56,7 @@ import numpy as np
 
 from ._taichi import ensure_taichi
 from .origins import Origins
-from .relaxation import mean_per_origin, segment_sum
+from .relaxation import mean_per_origin, origin_statistics
 
 
 #: Loop slots per work item of :func:`_kernels`' deviation pass, one used and the rest empty
@@ -287,11 +287,10 @@ def ratio_m2(numerator: np.ndarray, denominator: np.ndarray) -> np.ndarray:
 def deviation_range(tau: np.ndarray, tau_bar: np.ndarray, origins: Origins) -> tuple[float, float]:
     """(min, max) of tau_R^i(r) - tau_bar(r; t0) over uncensored items: covers every l, since a
     coarse-grained value is a mean of single-disk values of the same origin."""
-    dev = tau - tau_bar[origins.origin]
-    finite = np.isfinite(dev)
-    if not finite.any():
+    st = origin_statistics(tau, origins, tau_bar)
+    if not (st["count"] > 0).any():
         return -1.0, 1.0
-    lo, hi = float(dev[finite].min()), float(dev[finite].max())
+    lo, hi = float(st["lo"].min()), float(st["hi"].max())
     if hi <= lo:
         lo, hi = lo - 0.5, hi + 0.5
     return lo, hi
@@ -300,12 +299,12 @@ def deviation_range(tau: np.ndarray, tau_bar: np.ndarray, origins: Origins) -> t
 def origin_moments(tau: np.ndarray, origins: Origins) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(tau_bar, sigma^2, M), each [n_t0, nr]: the mean (:func:`~.relaxation.mean_per_origin`),
     the population variance (1/M) and the number M of the uncensored values of each origin."""
-    finite = np.isfinite(tau)
-    counts = segment_sum(finite.astype(np.int64), origins.offsets)
-    mean = mean_per_origin(tau, origins)
-    dev = np.where(finite, tau - mean[origins.origin], 0.0)
+    st = origin_statistics(tau, origins)
+    counts = st["count"]
     with np.errstate(invalid="ignore", divide="ignore"):
-        var = segment_sum(dev * dev, origins.offsets) / counts
+        mean = st["total"] / counts
+        var = st["ss"] / counts
+    mean[counts == 0] = np.nan
     var[counts == 0] = 0.0
     return mean, var, counts.astype(np.int32)
 
@@ -380,9 +379,7 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
         if progress is not None:
             progress(done / max(origins.n_items, 1))
     if own < 0:
-        dev = tau - tau_bar[origins.origin]
-        per_origin = segment_sum(np.where(np.isfinite(dev), dev * dev, 0.0), origins.offsets)
-        np.add.at(den, block_of_origin, per_origin)
+        np.add.at(den, block_of_origin, origin_statistics(tau, origins, tau_bar)["ss"])
     if own >= 0:
         den = num[:, :, own].copy()
     return CoarseSums(numerator=num, denominator=den, null_numerator=null, hist=hist, edges=edges)

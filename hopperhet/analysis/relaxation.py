@@ -93,14 +93,80 @@ def segment_sum(values: np.ndarray, offsets: np.ndarray, dtype=None) -> np.ndarr
     return out
 
 
+@functools.cache
+def _statistics_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def origin_statistics(values: nd(dtype=ti.f64, ndim=2), offsets: nd(dtype=ti.i32, ndim=1),
+                          ref: nd(dtype=ti.f64, ndim=2), own_ref: ti.i32, second: ti.i32,
+                          total: nd(dtype=ti.f64, ndim=2), count: nd(dtype=ti.i64, ndim=2),
+                          ss: nd(dtype=ti.f64, ndim=2), lo: nd(dtype=ti.f64, ndim=2), hi: nd(dtype=ti.f64, ndim=2)):
+        nr = values.shape[1]
+        inf = ti.cast(ti.math.inf, ti.f64)
+        for o in range(offsets.shape[0] - 1):  # one origin per work item: its sums in item order
+            for q in range(nr):
+                total[o, q] = 0.0
+                count[o, q] = 0
+            for k in range(offsets[o], offsets[o + 1]):
+                for q in range(nr):
+                    v = values[k, q]
+                    if ti.abs(v) < inf:  # finite (NaN fails too)
+                        total[o, q] += v
+                        count[o, q] += 1
+            if second != 0:
+                for q in range(nr):
+                    ss[o, q] = 0.0
+                    lo[o, q] = inf
+                    hi[o, q] = -inf
+                    if own_ref != 0:
+                        ref[o, q] = total[o, q] / ti.cast(count[o, q], ti.f64)
+                for k in range(offsets[o], offsets[o + 1]):
+                    for q in range(nr):
+                        d = values[k, q] - ref[o, q]
+                        if ti.abs(d) < inf:  # a finite value about a finite reference
+                            ss[o, q] += d * d
+                            lo[o, q] = ti.min(lo[o, q], d)
+                            hi[o, q] = ti.max(hi[o, q], d)
+
+    return origin_statistics
+
+
+def origin_statistics(values: np.ndarray, origins: Origins, ref: np.ndarray | None = None, *,
+                      deviations: bool = True) -> dict:
+    """Per origin and column, over the finite entries of ``values`` [n_items, nr] (NaN: censored):
+    ``total`` (their sum, in item order), ``count``, and with ``deviations`` the sum of squared
+    deviations ``ss`` and their extremes ``lo`` and ``hi`` over the finite deviations from ``ref``
+    [n_t0, nr] (default: the origin's own mean, total / count).  Each [n_t0, nr].
+
+    One Taichi work item per origin adds its values one by one in item order, so the sums do not
+    depend on the thread count.  (``np.add.reduceat`` along axis 0, used here before, adds in an
+    order of its own: the last bits of a mean differ between the two, 2e-15 relative at most on a
+    paper-scale record.)
+    """
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    n_o, nr = origins.n_t0, values.shape[1]
+    out = {"total": np.zeros((n_o, nr)), "count": np.zeros((n_o, nr), np.int64)}
+    if deviations:
+        out.update(ss=np.zeros((n_o, nr)), lo=np.full((n_o, nr), np.inf), hi=np.full((n_o, nr), -np.inf))
+    own = ref is None
+    ref = np.empty((n_o, nr)) if own else np.ascontiguousarray(ref, dtype=np.float64)
+    if n_o and nr:
+        if values.size >= 2**31:
+            raise ValueError("arrays beyond 2^31 elements are not supported by the kernels; use fewer frames")
+        spare = np.empty((1, 1))
+        _statistics_kernel()(values, origins.offsets, ref, int(own), int(deviations), out["total"], out["count"],
+                             out.get("ss", spare), out.get("lo", spare), out.get("hi", spare))
+    return out
+
+
 def mean_per_origin(tau: np.ndarray, origins: Origins) -> np.ndarray:
     """tau_bar(r; t0) [n_t0, nr]: mean over the uncensored disks in A at t0 (NaN if none)."""
-    finite = np.isfinite(tau)
-    sums = segment_sum(np.where(finite, tau, 0.0), origins.offsets)
-    counts = segment_sum(finite.astype(np.int64), origins.offsets)
+    st = origin_statistics(tau, origins, deviations=False)
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = sums / counts
-    out[counts == 0] = np.nan
+        out = st["total"] / st["count"]
+    out[st["count"] == 0] = np.nan
     return out
 
 
