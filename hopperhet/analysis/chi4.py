@@ -39,7 +39,6 @@ import numpy as np
 from ._taichi import ensure_taichi
 from .msd import lag_times
 from .origins import Origins
-from .relaxation import segment_sum
 
 #: q value of an item at a lag past its segment end.
 UNKNOWN = -1
@@ -78,6 +77,39 @@ def _kernel():
                         q[k, b, m] = ti.cast(ti.select(d2 < a2[b], 1, 0), ti.i8)
 
     return walk_overlap
+
+
+@functools.cache
+def _count_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def overlap_counts(q: nd(dtype=ti.i8, ndim=2), offsets: nd(dtype=ti.i32, ndim=1),
+                       known: nd(dtype=ti.i64, ndim=2), ones: nd(dtype=ti.i64, ndim=2)):
+        nlag = q.shape[1]
+        for o in range(offsets.shape[0] - 1):  # one origin per work item
+            for m in range(nlag):
+                known[o, m] = 0
+                ones[o, m] = 0
+            for k in range(offsets[o], offsets[o + 1]):
+                for m in range(nlag):
+                    v = q[k, m]
+                    known[o, m] += ti.select(v >= 0, 1, 0)
+                    ones[o, m] += ti.select(v == 1, 1, 0)
+
+    return overlap_counts
+
+
+def overlap_counts(q: np.ndarray, origins: Origins) -> tuple[np.ndarray, np.ndarray]:
+    """(known, ones) [n_o, nlag] i64: per origin and lag, the items of ``q`` [n_items, nlag] that
+    are known (q >= 0) and those that overlap (q = 1)."""
+    q = np.ascontiguousarray(q, dtype=np.int8)
+    known = np.zeros((origins.n_t0, q.shape[1]), np.int64)
+    ones = np.zeros_like(known)
+    if origins.n_t0 and q.shape[1]:
+        _count_kernel()(q, origins.offsets, known, ones)
+    return known, ones
 
 
 def self_overlap(steps: np.ndarray, origins: Origins, a, lags: np.ndarray) -> np.ndarray:
@@ -142,8 +174,7 @@ def chi4(q: np.ndarray, origins: Origins, times: np.ndarray, lags: np.ndarray, a
     ``[:, b, :]`` of :func:`self_overlap`'s; module docstring), with a jackknife error over
     ``n_blocks`` blocks of consecutive origins."""
     lags = np.asarray(lags, dtype=np.int64)
-    known = segment_sum(q >= 0, origins.offsets, np.int64).astype(np.float64)  # [n_o, nlag]
-    ones = segment_sum(q == 1, origins.offsets, np.int64).astype(np.float64)
+    known, ones = (c.astype(np.float64) for c in overlap_counts(q, origins))  # [n_o, nlag]
     n_o = origins.n_t0
     Q, chi = _chi4_of(known, ones)
     blocks = np.array_split(np.arange(n_o), max(min(n_blocks, n_o), 1))
