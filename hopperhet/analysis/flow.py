@@ -11,11 +11,13 @@ differences v_i(t_f) = (r_i(t_{f+1}) - r_i(t_{f-1})) / (t_{f+1} - t_{f-1}), one-
 only one neighbouring frame is usable (record end, the disk absent, or a re-insertion jump
 on that side), and no velocity where neither is.
 """
-from __future__ import annotations
+import functools
 
 import numpy as np
 
 from hopperhet.flow import flow_velocity  # noqa: F401  (v_f(t), shared with the simulator's flow measurement)
+
+from ._taichi import ensure_taichi
 
 
 def disk_velocities(positions: np.ndarray, times: np.ndarray, present: np.ndarray, reinserted: np.ndarray,
@@ -92,13 +94,42 @@ def segment_ends(ok: np.ndarray) -> np.ndarray:
     return end
 
 
+@functools.cache
+def _cumsum_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def cumsum(steps: nd(dtype=ti.f64, ndim=3), ok: nd(dtype=ti.u8, ndim=2), out: nd(dtype=ti.f64, ndim=3)):
+        for i in range(steps.shape[0]):  # one disk per work item, forward in time
+            cx = ti.cast(0.0, ti.f64)
+            cy = ti.cast(0.0, ti.f64)
+            out[i, 0, 0] = 0.0
+            out[i, 0, 1] = 0.0
+            for f in range(1, steps.shape[1]):
+                if ok[i, f] != 0:
+                    cx += steps[i, f, 0]
+                    cy += steps[i, f, 1]
+                else:
+                    cx = 0.0
+                    cy = 0.0
+                out[i, f, 0] = cx
+                out[i, f, 1] = cy
+
+    return cumsum
+
+
 def segment_cumsum(steps: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Segment-wise running sums C [N, F, 2] of the steps [N, F, 2]: C[i, f] = C[i, f-1] + dr_i(t_f)
     where ``ok[f, i]`` (the disk is followed into frame f), else 0 (a new segment starts).
 
-    Inside a followed segment R_i(t0, t) = C[i, t] - C[i, t0].
+    Inside a followed segment R_i(t0, t) = C[i, t] - C[i, t0].  A Taichi kernel, one disk per
+    work item (the same additions in the same order whatever the thread count).
     """
-    out = np.zeros_like(steps)
-    for f in range(1, steps.shape[1]):
-        out[:, f] = np.where(ok[f][:, None], out[:, f - 1] + steps[:, f], 0.0)
+    steps = np.ascontiguousarray(steps, dtype=np.float64)
+    out = np.empty_like(steps)  # every element written by the kernel
+    if steps.size:
+        if steps.size >= 2**31:
+            raise ValueError("arrays beyond 2^31 elements are not supported by the kernels; use fewer frames")
+        _cumsum_kernel()(steps, np.ascontiguousarray(np.asarray(ok, dtype=bool).T).view(np.uint8), out)
     return out
