@@ -105,7 +105,7 @@ def _kernels(shift: bool):
                            tau_sorted: nd(dtype=ti.f64, ndim=2), l_half: nd(dtype=ti.f64, ndim=1),
                            inv_step: ti.f64, bounds: nd(dtype=ti.f64, ndim=1), own_index: ti.i32,
                            first: ti.i32, count: ti.i32, all_r: ti.i32, out: nd(dtype=ti.f64, ndim=3),
-                           cnt: nd(dtype=ti.i32, ndim=3), run: nd(dtype=ti.f64, ndim=3)):
+                           cnt: nd(dtype=ti.i32, ndim=3), run: nd(dtype=ti.f64, ndim=3), bins: nd(dtype=ti.i32, ndim=2)):
         nr = tau.shape[1]
         nl = l_half.shape[0]
         x0, x1, y0, y1 = bounds[0], bounds[1], bounds[2], bounds[3]
@@ -147,20 +147,27 @@ def _kernels(shift: bool):
                 else:
                     hi = mid
             jj = lo
-            # (positions, ncross and tau copied in that order: the neighbours stream through memory)
+            # first every neighbour's bin, into the centre's row of bins, then the adds: the
+            # binning's long chain of arithmetic then feeds no address, and successive
+            # neighbours overlap (positions, ncross and tau copied in y order: they stream)
+            m = 0
             while jj < offsets[t + 1] and y_sorted[jj] <= y_hi:
                 d = 0.0
                 if ti.static(shift):
                     d = ti.max(slid_half(xk, x_sorted[jj], x0, x1), slid_half(yk, y_sorted[jj], y0, y1))
                 else:
                     d = ti.max(ti.abs(x_sorted[jj] - xk), ti.abs(y_sorted[jj] - yk))
-                b = centred_bin(d, l_half, l0, inv_step)
+                bins[c, m] = centred_bin(d, l_half, l0, inv_step)
+                m += 1
+                jj += 1
+            for s in range(m):
+                b = bins[c, s]
                 if b < nl:
+                    jj = lo + s
                     nc = ti.min(nc_sorted[jj], nq)  # a neighbour crossed beyond nq counts as crossed at nq
                     for q in range(nc):
                         out[b, c, q] += tau_sorted[jj, q]
                     cnt[b, c, nc] += 1
-                jj += 1
             # one pass over (l, r): running sums over bins give the box l_b (all bins <= b);
             # disk j counts for r index q iff q < ncross_j, a suffix sum of cnt over ncross.
             # The box's uncensored count n(b, q) replaces the consumed cnt[b, c, q + 1]
@@ -355,6 +362,7 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     out = np.empty((nl, chunk_cap + 1, nr))
     cnt = np.empty((nl, chunk_cap + 1, nr + 1), np.int32)
     run = np.empty((chunk_cap, 2, nr))
+    bins = np.empty((chunk_cap, int(origins.counts().max(initial=1))), np.int32)  # a centre's neighbours' bins
     args = _common_args(tau, ncross, origins, l_half, region)
     values_kernel, deviations_kernel = _kernels(_shift(box, region))
     ncross = args[2]  # the contiguous i32 copy _common_args made for the kernels
@@ -367,7 +375,7 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     done = 0
     for o0, o1 in _chunks(origins, chunk_cap):
         first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
-        values_kernel(*args, own, first, count, 0, out, cnt, run)
+        values_kernel(*args, own, first, count, 0, out, cnt, run, bins)
         dev2 = np.empty((o1 - o0, nl, nr))
         null2 = np.empty((o1 - o0, nl, nr))
         deviations_kernel(out, cnt, ncross, origins.offsets, tau_bar, tau_var, n_unc, o0, first, dev2, null2,
@@ -398,13 +406,14 @@ def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_value
     out = np.empty((l_half.size, max(count, 1), nr))
     cnt = np.empty((l_half.size, max(count, 1), nr + 1), np.int32)
     run = np.empty((max(count, 1), 2, nr))
+    bins = np.empty((max(count, 1), max(count, 1)), np.int32)
     if count:  # the kernel sees this origin alone (its disks are their own neighbours)
         one = Origins(t0_frames=origins.t0_frames[origin_index:origin_index + 1],
                       offsets=np.array([0, count], np.int32), frame=origins.frame[first:last],
                       origin=np.zeros(count, np.int32), disk=origins.disk[first:last], end=origins.end[first:last],
                       position=np.ascontiguousarray(origins.position[first:last]))
         _kernels(_shift(box, region))[0](*_common_args(tau[first:last], ncross[first:last], one, l_half, region), own,
-                                         0, count, 1, out, cnt, run)
+                                         0, count, 1, out, cnt, run, bins)
     values = out[:, :count].transpose(1, 0, 2)[:, inverse, :]  # sorted order
     result = np.empty_like(values)
     result[:, order, :] = values
