@@ -102,10 +102,14 @@ def _kernels(shift: bool):
                            ncross: nd(dtype=ti.i32, ndim=1), origin: nd(dtype=ti.i32, ndim=1),
                            offsets: nd(dtype=ti.i32, ndim=1), x_sorted: nd(dtype=ti.f64, ndim=1),
                            y_sorted: nd(dtype=ti.f64, ndim=1), nc_sorted: nd(dtype=ti.i32, ndim=1),
-                           tau_sorted: nd(dtype=ti.f64, ndim=2), l_half: nd(dtype=ti.f64, ndim=1),
+                           tau_sorted: nd(dtype=ti.f64, ndim=1), l_half: nd(dtype=ti.f64, ndim=1),
                            inv_step: ti.f64, bounds: nd(dtype=ti.f64, ndim=1), own_index: ti.i32,
-                           first: ti.i32, count: ti.i32, all_r: ti.i32, out: nd(dtype=ti.f64, ndim=3),
-                           cnt: nd(dtype=ti.i32, ndim=3), run: nd(dtype=ti.f64, ndim=3), bins: nd(dtype=ti.i32, ndim=2)):
+                           first: ti.i32, count: ti.i32, all_r: ti.i32, out: nd(dtype=ti.f64, ndim=1),
+                           cnt: nd(dtype=ti.i32, ndim=1), run: nd(dtype=ti.f64, ndim=1), bins: nd(dtype=ti.i32, ndim=1),
+                           n_c: ti.i32, n_w: ti.i32):
+        # flat C-order arrays (a row's offset computed once, not per element): tau_sorted
+        # [n_items, nr], out [nl, n_c, nr], cnt [nl, n_c, nr + 1], run [count, 2, nr], bins
+        # [count, n_w].  Centre c writes only its own rows: plain stores, no atomics.
         nr = tau.shape[1]
         nl = l_half.shape[0]
         x0, x1, y0, y1 = bounds[0], bounds[1], bounds[2], bounds[3]
@@ -117,10 +121,12 @@ def _kernels(shift: bool):
             if all_r == 0:
                 nq = nck
             for b in range(nl):
+                row_o = (b * n_c + c) * nr
+                row_c = (b * n_c + c) * (nr + 1)
                 for q in range(nq):
-                    out[b, c, q] = 0.0
+                    out[row_o + q] = 0.0
                 for q in range(nq + 1):
-                    cnt[b, c, q] = 0
+                    cnt[row_c + q] = 0
             t = origin[k]
             xk = pos[k, 0]
             yk = pos[k, 1]
@@ -150,6 +156,7 @@ def _kernels(shift: bool):
             # first every neighbour's bin, into the centre's row of bins, then the adds: the
             # binning's long chain of arithmetic then feeds no address, and successive
             # neighbours overlap (positions, ncross and tau copied in y order: they stream)
+            row_b = c * n_w
             m = 0
             while jj < offsets[t + 1] and y_sorted[jj] <= y_hi:
                 d = 0.0
@@ -157,32 +164,38 @@ def _kernels(shift: bool):
                     d = ti.max(slid_half(xk, x_sorted[jj], x0, x1), slid_half(yk, y_sorted[jj], y0, y1))
                 else:
                     d = ti.max(ti.abs(x_sorted[jj] - xk), ti.abs(y_sorted[jj] - yk))
-                bins[c, m] = centred_bin(d, l_half, l0, inv_step)
+                bins[row_b + m] = centred_bin(d, l_half, l0, inv_step)
                 m += 1
                 jj += 1
             for s in range(m):
-                b = bins[c, s]
+                b = bins[row_b + s]
                 if b < nl:
                     jj = lo + s
                     nc = ti.min(nc_sorted[jj], nq)  # a neighbour crossed beyond nq counts as crossed at nq
+                    row_o = (b * n_c + c) * nr
+                    row_t = jj * nr
                     for q in range(nc):
-                        out[b, c, q] += tau_sorted[jj, q]
-                    cnt[b, c, nc] += 1
+                        out[row_o + q] = out[row_o + q] + tau_sorted[row_t + q]
+                    i_c = (b * n_c + c) * (nr + 1) + nc
+                    cnt[i_c] = cnt[i_c] + 1
             # one pass over (l, r): running sums over bins give the box l_b (all bins <= b);
             # disk j counts for r index q iff q < ncross_j, a suffix sum of cnt over ncross.
             # The box's uncensored count n(b, q) replaces the consumed cnt[b, c, q + 1]
             # (1 for the own value at l = 1), for the permutation null.
+            row_s = c * 2 * nr  # run[c, 0, :] the sums, run[c, 1, :] the counts
             for q in range(nq):
-                run[c, 0, q] = 0.0
-                run[c, 1, q] = 0.0
+                run[row_s + q] = 0.0
+                run[row_s + nr + q] = 0.0
             for b in range(nl):
+                row_o = (b * n_c + c) * nr
+                row_c = (b * n_c + c) * (nr + 1)
                 acc = 0
                 for qq in range(nq):
                     q = nq - 1 - qq
-                    acc += cnt[b, c, q + 1]
-                    run[c, 0, q] += out[b, c, q]
-                    run[c, 1, q] += acc
-                    n = run[c, 1, q]
+                    acc += cnt[row_c + q + 1]
+                    run[row_s + q] = run[row_s + q] + out[row_o + q]
+                    run[row_s + nr + q] = run[row_s + nr + q] + acc
+                    n = run[row_s + nr + q]
                     val = ti.cast(ti.math.nan, ti.f64)
                     used = ti.cast(n, ti.i32)
                     if b == own_index:
@@ -191,47 +204,56 @@ def _kernels(shift: bool):
                             val = tau[k, q]
                             used = 1
                     elif n > 0:
-                        val = run[c, 0, q] / n
-                    out[b, c, q] = val
-                    cnt[b, c, q + 1] = used
+                        val = run[row_s + q] / n
+                    out[row_o + q] = val
+                    cnt[row_c + q + 1] = used
 
     @ti.kernel
-    def accumulate_deviations(values: nd(dtype=ti.f64, ndim=3), used: nd(dtype=ti.i32, ndim=3),
+    def accumulate_deviations(values: nd(dtype=ti.f64, ndim=1), used: nd(dtype=ti.i32, ndim=1),
                               ncross: nd(dtype=ti.i32, ndim=1), offsets: nd(dtype=ti.i32, ndim=1),
-                              tau_bar: nd(dtype=ti.f64, ndim=2), tau_var: nd(dtype=ti.f64, ndim=2),
-                              n_unc: nd(dtype=ti.i32, ndim=2), first_origin: ti.i32, first: ti.i32,
-                              dev2: nd(dtype=ti.f64, ndim=3), null2: nd(dtype=ti.f64, ndim=3),
-                              hist: nd(dtype=ti.i64, ndim=3), hist_lo: ti.f64, hist_width: ti.f64,
-                              with_hist: ti.i32, with_null: ti.i32):
-        n_o, nl, nr = dev2.shape[0], dev2.shape[1], dev2.shape[2]
-        nb = hist.shape[2]
-        # one l per work item, over the chunk's origins in order and each origin's centres in
-        # order: each item owns its rows dev2[:, b, :], null2[:, b, :] and hist[:, b, :], so
-        # the sums are deterministic and the histogram needs no atomics (PAD: load balance).
+                              tau_bar: nd(dtype=ti.f64, ndim=1), tau_var: nd(dtype=ti.f64, ndim=1),
+                              n_unc: nd(dtype=ti.i32, ndim=1), first_origin: ti.i32, first: ti.i32,
+                              dev2: nd(dtype=ti.f64, ndim=1), null2: nd(dtype=ti.f64, ndim=1),
+                              hist: nd(dtype=ti.i64, ndim=1), hist_lo: ti.f64, hist_width: ti.f64,
+                              with_hist: ti.i32, with_null: ti.i32, inv_n: nd(dtype=ti.f64, ndim=1),
+                              n_o: ti.i32, nl: ti.i32, n_c: ti.i32, nr: ti.i32, nb: ti.i32):
+        # flat C-order arrays (a row's offset computed once, not per element): values [nl, n_c, nr],
+        # used [nl, n_c, nr + 1], tau_bar, tau_var, n_unc [n_t0, nr], dev2, null2 [n_o, nl, nr],
+        # hist [nr, nl, nb].  One l per work item, over the chunk's origins in order and each
+        # origin's centres in order: each item owns its rows dev2[:, b, :], null2[:, b, :] and
+        # hist[:, b, :], so the sums are deterministic and need no atomics (PAD: load balance).
         for p in range(nl * PAD):
             if p % PAD == 0:
                 b = p // PAD
                 for o in range(n_o):
                     t = first_origin + o
+                    row_t = t * nr
+                    row_o = (o * nl + b) * nr
                     for q in range(nr):
-                        dev2[o, b, q] = 0.0
-                        null2[o, b, q] = 0.0
+                        dev2[row_o + q] = 0.0
+                        null2[row_o + q] = 0.0
                     for k in range(offsets[t], offsets[t + 1]):
                         c = k - first
+                        row_v = (b * n_c + c) * nr
+                        row_u = (b * n_c + c) * (nr + 1) + 1
                         for q in range(ncross[k]):
-                            dev = values[b, c, q] - tau_bar[t, q]
-                            dev2[o, b, q] += dev * dev
+                            dev = values[row_v + q] - tau_bar[row_t + q]
+                            dev2[row_o + q] = dev2[row_o + q] + dev * dev  # this item's row: no atomic
                             # E over permutations of the box mean's squared deviation: n of the origin's
-                            # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1))
+                            # M uncensored values drawn without replacement, sigma^2 (M - n) / (n (M - 1)),
+                            # summed here as (M - n) / n (inv_n[n] = 1 / n, inv_n[0] = 0), times
+                            # sigma^2 / (M - 1) once per origin below
                             if with_null != 0:
-                                m = n_unc[t, q]
-                                n = used[b, c, q + 1]
-                                if m > 1 and n > 0:
-                                    null2[o, b, q] += tau_var[t, q] * (m - n) / (n * (m - 1.0))
+                                n = used[row_u + q]
+                                null2[row_o + q] = null2[row_o + q] + ti.cast(n_unc[row_t + q] - n, ti.f64) * inv_n[n]
                             if with_hist != 0:
                                 ib = ti.cast(ti.floor((dev - hist_lo) / hist_width), ti.i32)
                                 ib = ti.min(ti.max(ib, 0), nb - 1)
-                                hist[q, b, ib] = hist[q, b, ib] + 1  # this item's row: no atomic
+                                h = (q * nl + b) * nb + ib
+                                hist[h] = hist[h] + 1  # this item's row: no atomic
+                    for q in range(nr):
+                        m = n_unc[row_t + q]
+                        null2[row_o + q] = ti.select(m > 1, null2[row_o + q] * (tau_var[row_t + q] / (m - 1.0)), 0.0)
 
     return coarse_grain_chunk, accumulate_deviations
 
@@ -372,14 +394,19 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     else:
         tau_var, n_unc = np.zeros((origins.n_t0, nr)), np.zeros((origins.n_t0, nr), np.int32)
     block_of_origin = np.asarray(block_of_origin)
+    with np.errstate(divide="ignore"):
+        inv_n = np.where(np.arange(chunk_cap + 2) > 0, 1.0 / np.arange(chunk_cap + 2), 0.0)  # a box's count n <= M
+    flat = np.ravel  # the kernels take flat views of these C-contiguous arrays
     done = 0
     for o0, o1 in _chunks(origins, chunk_cap):
         first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
-        values_kernel(*args, own, first, count, 0, out, cnt, run, bins)
+        values_kernel(*args, own, first, count, 0, flat(out), flat(cnt), flat(run), flat(bins), chunk_cap + 1,
+                      bins.shape[1])
         dev2 = np.empty((o1 - o0, nl, nr))
         null2 = np.empty((o1 - o0, nl, nr))
-        deviations_kernel(out, cnt, ncross, origins.offsets, tau_bar, tau_var, n_unc, o0, first, dev2, null2,
-                          hist, lo, width, int(histograms), int(null_expectation))
+        deviations_kernel(flat(out), flat(cnt), ncross, origins.offsets, flat(tau_bar), flat(tau_var), flat(n_unc), o0,
+                          first, flat(dev2), flat(null2), flat(hist), lo, width, int(histograms),
+                          int(null_expectation), inv_n, o1 - o0, nl, chunk_cap + 1, nr, hist.shape[2])
         blocks = block_of_origin[o0:o1]
         np.add.at(num, blocks, dev2.transpose(0, 2, 1))  # in origin order: whatever the threads and chunk_items
         np.add.at(null, blocks, null2.transpose(0, 2, 1))
@@ -413,7 +440,8 @@ def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_value
                       origin=np.zeros(count, np.int32), disk=origins.disk[first:last], end=origins.end[first:last],
                       position=np.ascontiguousarray(origins.position[first:last]))
         _kernels(_shift(box, region))[0](*_common_args(tau[first:last], ncross[first:last], one, l_half, region), own,
-                                         0, count, 1, out, cnt, run, bins)
+                                         0, count, 1, out.ravel(), cnt.ravel(), run.ravel(), bins.ravel(),
+                                         max(count, 1), bins.shape[1])
     values = out[:, :count].transpose(1, 0, 2)[:, inverse, :]  # sorted order
     result = np.empty_like(values)
     result[:, order, :] = values
@@ -436,7 +464,7 @@ def _common_args(tau, ncross, origins: Origins, l_half, region):
     ncross = np.ascontiguousarray(ncross, dtype=np.int32)
     bounds = np.asarray((0.0, 0.0, 0.0, 0.0) if region is None else region, dtype=np.float64)
     return (origins.position, np.ascontiguousarray(tau), ncross, origins.origin, origins.offsets, x_sorted, y_sorted,
-            ncross[by_y], np.ascontiguousarray(tau[by_y]), l_half, inv_step, bounds)
+            ncross[by_y], np.ascontiguousarray(tau[by_y]).ravel(), l_half, inv_step, bounds)
 
 
 # ------------------------------------------------------------------------ xi, r_c, xi*
