@@ -57,18 +57,41 @@ def disk_velocities(positions: np.ndarray, times: np.ndarray, present: np.ndarra
     return vel, link | fwd
 
 
+@functools.cache
+def _steps_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def subtract(positions: nd(dtype=ti.f64, ndim=3), times: nd(dtype=ti.f64, ndim=1), v_f: nd(dtype=ti.f64, ndim=2),
+                 out: nd(dtype=ti.f64, ndim=3)):
+        n_frames, n_disks = positions.shape[0], positions.shape[1]
+        for i, f in ti.ndrange(n_disks, n_frames):  # out row by row: disk-major, contiguous
+            for d in ti.static(range(2)):
+                if f == 0:
+                    out[i, f, d] = 0.0
+                else:
+                    dt = times[f] - times[f - 1]
+                    out[i, f, d] = (positions[f, i, d] - positions[f - 1, i, d]) - v_f[f - 1, d] * dt
+
+    return subtract
+
+
 def flow_subtracted_steps(positions: np.ndarray, times: np.ndarray, v_f: np.ndarray) -> np.ndarray:
     """Disk-major flow-subtracted steps [N, F, 2]: steps[i, f] = dr_i(t_f), steps[:, 0] = 0.
 
     dr_i(t_f) = r_i(t_f) - r_i(t_{f-1}) - v_f(t_{f-1}) (t_f - t_{f-1}).  Disk-major so that a
     kernel walking one disk forward in time reads contiguous memory.  NaN where a position
-    or v_f is NaN; :func:`step_ok` marks those steps unusable.
+    or v_f is NaN; :func:`step_ok` marks those steps unusable.  A Taichi kernel (each element
+    written once, as NumPy would compute it).
     """
     n_frames, n_disks, _ = positions.shape
-    out = np.zeros((n_disks, n_frames, 2))
-    dt = np.diff(times)
-    step = positions[1:] - positions[:-1] - v_f[:-1, None, :] * dt[:, None, None]
-    out[:, 1:, :] = step.transpose(1, 0, 2)
+    out = np.empty((n_disks, n_frames, 2))
+    if out.size:
+        if positions.size >= 2**31:
+            raise ValueError("arrays beyond 2^31 elements are not supported by the kernels; use fewer frames")
+        _steps_kernel()(np.ascontiguousarray(positions, dtype=np.float64), np.ascontiguousarray(times, dtype=np.float64),
+                        np.ascontiguousarray(v_f, dtype=np.float64), out)
     return out
 
 
