@@ -1,16 +1,18 @@
 """Benchmark of the analysis at paper scale, and of the MSD against freud.
 
-    python -m benchmarks.bench_analysis [--frames 10000] [--disks 1000] [--threads N]
+    python -m benchmarks.bench_analysis [--frames 10000] [--disks 1000] [--threads N] [--runs 3]
         [--msd-repeats 3] [--msd-only]
 
 1. A synthetic paper-scale record (default 10^4 snapshots of 1000 disks,
    :func:`hopperhet.analysis.synthetic.channel_flow`) is written as an H5MD file.
 2. A fresh child process loads it and runs the whole analysis with the default settings
    (r 0.05..1.5 step 0.05, l 1..L step 0.5, stride 10) and writes the results file; it
-   reports the wall time of each part, the peak resident memory (``ru_maxrss``) and the
-   peak traced Python/NumPy allocation (``tracemalloc``; Taichi's own memory is not traced).
-   Targets (the analysis with its permutation null, issue 13): run_analysis in <= 10 s on 2
-   cores and <= 4 GB.
+   reports the wall time of each part and the peak resident memory (``ru_maxrss``).  One
+   child first fills the kernel cache; ``--runs`` children are timed (the median reported,
+   every run listed); one more runs under ``tracemalloc`` for the peak traced Python/NumPy
+   allocation (Taichi's own memory is not traced), untimed, since tracing slows the NumPy
+   parts by a fifth.  Targets (the analysis with its permutation null, issue 13):
+   run_analysis in <= 10 s on 2 cores (the median) and <= 4 GB (every run).
 3. MSD against ``freud.msd.MSD`` (window mode) on the same data: the record's flow-subtracted
    displacements with re-insertion jumps removed, every disk followed over the whole record,
    every frame a time origin.  freud gives all lags by FFT; hopperhet evaluates its
@@ -41,9 +43,12 @@ from benchmarks.common import ROOT, cpu_model, module_command, package_versions
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
-def child(run_path: str, out_path: str, threads: int | None) -> dict:
-    """Timed analysis of one file in this (fresh) process."""
-    tracemalloc.start()
+def child(run_path: str, out_path: str, threads: int | None, trace: bool = False) -> dict:
+    """Timed analysis of one file in this (fresh) process; with ``trace``, under ``tracemalloc``
+    (its peak traced allocation reported; the tracing slows the NumPy parts, by about 1.8 s of
+    9.4 here, so the timed runs go without it)."""
+    if trace:
+        tracemalloc.start()
     t0 = time.perf_counter()
     from hopperhet.analysis import AnalysisSettings, load_trajectory, run_analysis, save_results
     from hopperhet.analysis._taichi import ensure_taichi
@@ -69,14 +74,16 @@ def child(run_path: str, out_path: str, threads: int | None) -> dict:
     t_b = time.perf_counter()
     save_results(result, out_path)
     t_end = time.perf_counter()
-    _, traced_peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    traced_peak = None
+    if trace:
+        _, traced_peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
     return {
         "wall_s": {"import_and_taichi_init": t_import - t0, "load": t_load - t_import, "sha256": t_a - t_load,
                    "analysis": t_b - t_a, "save": t_end - t_b, "total": t_end - t0,
                    "analysis_stages": stages},
         "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
-        "peak_traced_gb": traced_peak / 1e9,
+        "peak_traced_gb": None if traced_peak is None else traced_peak / 1e9,
         "summary": {k: (None if isinstance(v, float) and v != v else v) for k, v in result.summary.items()},
         "n_frames": traj.n_frames, "n_disks": traj.n_disks, "region": list(result.region),
     }
@@ -195,7 +202,9 @@ def main(argv=None) -> int:
     ap.add_argument("--disks", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--output", default=os.path.join(HERE, "results", "analysis.json"))
+    ap.add_argument("--runs", type=int, default=3, help="timed analysis runs (each in a fresh process; median reported)")
     ap.add_argument("--child", nargs=2, metavar=("RUN", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--msd-repeats", type=int, default=3, help="interleaved MSD runs of each code (min reported)")
     ap.add_argument("--msd-only", action="store_true",
                     help="run only step 3 and replace the msd_vs_freud section of --output, keeping the rest")
@@ -203,7 +212,7 @@ def main(argv=None) -> int:
     ap.add_argument("--note", default="", help="what else ran on the machine meanwhile (stored with the machine)")
     args = ap.parse_args(argv)
     if args.child:
-        print(json.dumps(child(*args.child, args.threads)))
+        print(json.dumps(child(*args.child, args.threads, args.trace)))
         return 0
     if args.msd_child:
         print(json.dumps(msd_comparison(args.msd_child, args.threads, args.msd_repeats)))
@@ -219,9 +228,21 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         write_h5md(channel_flow(n_disks=args.disks, n_frames=args.frames, seed=1), run_path)
         t_gen = time.perf_counter() - t
+        def analysis_child(*extra):
+            return json.loads(subprocess.run(cmd + ["--child", run_path, out_path, *extra], check=True, cwd=str(ROOT),
+                                             capture_output=True, text=True).stdout.strip().splitlines()[-1])
+
         if not args.msd_only:
-            analysis = json.loads(subprocess.run(cmd + ["--child", run_path, out_path], check=True, cwd=str(ROOT),
-                                                 capture_output=True, text=True).stdout.strip().splitlines()[-1])
+            analysis_child()  # compiles the kernels into the cache: the timed runs load them
+            runs = [analysis_child() for _ in range(max(1, args.runs))]
+            traced = analysis_child("--trace")
+            walls = sorted(r["wall_s"]["analysis"] for r in runs)
+            analysis = runs[[r["wall_s"]["analysis"] for r in runs].index(walls[len(walls) // 2])]
+            analysis.update(analysis_s_runs=[r["wall_s"]["analysis"] for r in runs],
+                            peak_rss_gb_runs=[r["peak_rss_gb"] for r in runs],
+                            peak_traced_gb=traced["peak_traced_gb"],
+                            traced_run={"analysis_s": traced["wall_s"]["analysis"],
+                                        "peak_rss_gb": traced["peak_rss_gb"]})
         msd = json.loads(subprocess.run(cmd + ["--msd-child", run_path], check=True, cwd=str(ROOT),
                                         capture_output=True, text=True).stdout.strip().splitlines()[-1])
         size = os.path.getsize(run_path)
@@ -245,7 +266,8 @@ def main(argv=None) -> int:
         "record": {"frames": args.frames, "disks": args.disks, "file_bytes": size, "generation_s": t_gen},
         "analysis": analysis,
         "targets": {"analysis_wall_s": 10, "memory_gb": 4,
-                    "met": analysis["wall_s"]["analysis"] <= 10 and analysis["peak_rss_gb"] <= 4},
+                    "met": analysis["wall_s"]["analysis"] <= 10 and max(analysis["peak_rss_gb_runs"]) <= 4,
+                    "judged_on": "the median of the timed runs; the largest peak RSS of any run"},
         "msd_vs_freud": msd,
         "machine": machine,
         "versions": versions,
