@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from hopperhet.analysis.collisions import collision_rates, cross_correlation
-from hopperhet.analysis.origins import build_origins, origin_frames
+from hopperhet.analysis.origins import Origins, build_origins, origin_frames
 
 
 def _lattice(side=14, f=60, seed=0):
@@ -68,8 +68,88 @@ def test_independent_fields_are_not_correlated(taichi_runtime):
     assert np.all(np.abs(res.C) < 4 * res.C_err + 0.1)
 
 
+def _clusters(pos, radius, gap):
+    """NumPy reference: connected-component labels of disks linked where within (R_i + R_j)(1 + gap)."""
+    n = len(pos)
+    labels = np.arange(n)
+    if n < 2:
+        return labels
+    d = np.sqrt(((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1))
+    i, j = np.nonzero(np.triu(d < (radius[:, None] + radius[None, :]) * (1.0 + gap), 1))
+    while True:  # each pass hands every link the smaller label of its two ends
+        low = np.minimum(labels[i], labels[j])
+        new = labels.copy()
+        np.minimum.at(new, i, low)
+        np.minimum.at(new, j, low)
+        new = new[new]
+        if np.array_equal(new, labels):
+            return labels
+        labels = new
+
+
+def _on_chains_reference(rate, origins, radius, quantile, gap, min_size, picked):
+    on = np.zeros(origins.n_items, bool)
+    looked = np.zeros(origins.n_items, bool)
+    for o in picked:
+        a, b = int(origins.offsets[o]), int(origins.offsets[o + 1])
+        idx = a + np.nonzero(np.isfinite(rate[a:b]))[0]
+        if idx.size == 0:
+            continue
+        looked[idx] = True
+        freq = idx[rate[idx] >= np.quantile(rate[idx], quantile)]
+        labels = _clusters(origins.position[freq], radius[freq], gap)
+        _, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
+        on[freq[counts[inverse] >= min_size]] = True
+    return on, looked
+
+
+def _ragged_origins(rng, n_origins, max_count, side=6.0):
+    counts = rng.integers(0, max_count, size=n_origins)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    n = int(offsets[-1])
+    return Origins(t0_frames=np.arange(n_origins, dtype=np.int32), offsets=offsets, frame=np.zeros(n, np.int32),
+                   origin=np.repeat(np.arange(n_origins), counts).astype(np.int32), disk=np.zeros(n, np.int32),
+                   end=np.zeros(n, np.int32), position=rng.random((n, 2)) * side)
+
+
+def test_segment_quantiles_are_numpys_to_the_bit(taichi_runtime):
+    from hopperhet.analysis.collisions import segment_quantiles
+
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        origins = _ragged_origins(rng, int(rng.integers(1, 30)), 40)
+        n = origins.n_items
+        values = rng.normal(size=n) if trial % 3 == 0 else rng.poisson(3.0, n) / rng.choice([1.0, 0.3, 7.0])
+        values[rng.random(n) < 0.2] = np.nan  # unknown rates; some origins end up with none
+        picked = np.arange(origins.n_t0)
+        for q in (0.8, 0.7, 0.9, 0.5, 0.0, 1.0, 0.33):
+            got = segment_quantiles(values, origins, picked, q)
+            for k, o in enumerate(picked):
+                x = values[origins.offsets[o]:origins.offsets[o + 1]]
+                x = x[np.isfinite(x)]
+                assert got[k] == (np.quantile(x, q) if x.size else np.inf)
+
+
+def test_chains_match_a_numpy_reference_on_random_packings(taichi_runtime):
+    from hopperhet.analysis.collisions import on_chains
+
+    rng = np.random.default_rng(8)
+    for trial in range(20):
+        origins = _ragged_origins(rng, 12, 60)
+        n = origins.n_items
+        rate = rng.poisson(2.0, n).astype(float)  # ties at the threshold, as collision counts have
+        rate[rng.random(n) < 0.1] = np.nan
+        radius = 0.5 * rng.choice([1.0, 1.2], n)
+        for quantile, gap, min_size, stride in ((0.8, 0.05, 3, 1), (0.5, 0.1, 2, 3), (0.0, 0.02, 4, 1)):
+            on, looked = on_chains(rate, origins, radius, quantile=quantile, gap=gap, min_size=min_size,
+                                   origin_stride=stride)
+            ref_on, ref_looked = _on_chains_reference(rate, origins, radius, quantile, gap, min_size,
+                                                      range(0, origins.n_t0, stride))
+            assert np.array_equal(on, ref_on) and np.array_equal(looked, ref_looked)
+
+
 def test_chains_are_clusters_of_frequent_disks_in_contact():
-    from hopperhet.analysis.collisions import _clusters, on_chains
+    from hopperhet.analysis.collisions import on_chains
 
     # a row of 6 touching disks, a pair, and a lone disk
     pos = np.array([[x, 0.0] for x in range(6)] + [[10.0, 5.0], [11.0, 5.0], [20.0, 20.0]])
@@ -143,6 +223,27 @@ def test_chain_persistence_recovers_a_markov_lifetime():
     ok = (x >= 0) & (y >= 0)
     assert p.A[k] == pytest.approx(np.corrcoef(x[ok], y[ok])[0, 1], abs=1e-12)
     assert p.n_pairs[k] == ok.sum()
+
+
+def test_persistence_sums_are_the_direct_ones(taichi_runtime):
+    """The kernel's per-block sums give what summing (n, x, y, xy) start by start in NumPy gives,
+    exactly: A and its jackknife error to the bit."""
+    from hopperhet.analysis.collisions import _pearson, persistence
+
+    member = _markov_membership(300, 200, 0.1, 0.2, 0.15, seed=9)
+    starts, max_lag = np.arange(0, 170, 3), 25
+    p = persistence(member, 0.1 * np.arange(200), starts, max_lag, n_blocks=4)
+    sums = np.zeros((len(starts), max_lag + 1, 4))
+    for j, s in enumerate(starts):
+        x, y = member[s][None, :], member[s: s + max_lag + 1]
+        ok = (x >= 0) & (y >= 0)
+        xo, yo = np.where(ok, x, 0).astype(np.int64), np.where(ok, y, 0).astype(np.int64)
+        sums[j] = np.stack([ok.sum(axis=1), xo.sum(axis=1), yo.sum(axis=1), (xo * yo).sum(axis=1)], axis=1)
+    total = sums.sum(axis=0)
+    assert np.array_equal(p.A, _pearson(total)) and np.array_equal(p.n_pairs, total[:, 0])
+    blocks = np.array_split(np.arange(len(starts)), 4)
+    jack = np.array([_pearson(total - sums[b].sum(axis=0)) for b in blocks])
+    assert np.array_equal(p.A_err, np.sqrt(3 / 4 * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0)))
 
 
 def test_a_membership_that_never_changes_has_no_lifetime():

@@ -420,32 +420,45 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     return CoarseSums(numerator=num, denominator=den, null_numerator=null, hist=hist, edges=edges)
 
 
-def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_values: np.ndarray,
-                  origin_index: int, *, box: str = "clip", region=None) -> np.ndarray:
-    """tau_R^i(r, l) [n_A, nr, nl] for the disks in A at one origin (for the maps), any l order."""
+def coarse_values_all(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_values: np.ndarray, *,
+                      box: str = "clip", region=None, chunk_items: int = 4096) -> np.ndarray:
+    """tau_R^i(r, l) [n_items, nr, nl] for every item of ``origins`` (each centre among the disks
+    of its own origin; every r, as for the maps), any l order: one kernel launch per chunk of
+    whole origins."""
     l_values = np.asarray(l_values, dtype=np.float64)
     order = np.argsort(l_values)
     uniq, inverse = np.unique(l_values[order], return_inverse=True)
     l_half, own = _l_half(uniq)
+    nr, n = tau.shape[1], origins.n_items
+    values = np.empty((n, l_half.size, nr))
+    if n:
+        chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
+        out = np.empty((l_half.size, chunk_cap, nr))
+        cnt = np.empty((l_half.size, chunk_cap, nr + 1), np.int32)
+        run = np.empty((chunk_cap, 2, nr))
+        bins = np.empty((chunk_cap, int(origins.counts().max())), np.int32)
+        args = _common_args(tau, ncross, origins, l_half, region)
+        kernel = _kernels(_shift(box, region))[0]
+        for o0, o1 in _chunks(origins, chunk_cap):
+            first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
+            kernel(*args, own, first, count, 1, out.ravel(), cnt.ravel(), run.ravel(), bins.ravel(), chunk_cap,
+                   bins.shape[1])
+            values[first:first + count] = out[:, :count].transpose(1, 0, 2)
+    result = np.empty((n, l_values.size, nr))
+    result[:, order, :] = values[:, inverse, :]  # back from the sorted, distinct l
+    return result.transpose(0, 2, 1).copy()
+
+
+def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_values: np.ndarray,
+                  origin_index: int, *, box: str = "clip", region=None) -> np.ndarray:
+    """tau_R^i(r, l) [n_A, nr, nl] for the disks in A at one origin (for the maps), any l order."""
     first, last = int(origins.offsets[origin_index]), int(origins.offsets[origin_index + 1])
     count = last - first
-    nr = tau.shape[1]
-    out = np.empty((l_half.size, max(count, 1), nr))
-    cnt = np.empty((l_half.size, max(count, 1), nr + 1), np.int32)
-    run = np.empty((max(count, 1), 2, nr))
-    bins = np.empty((max(count, 1), max(count, 1)), np.int32)
-    if count:  # the kernel sees this origin alone (its disks are their own neighbours)
-        one = Origins(t0_frames=origins.t0_frames[origin_index:origin_index + 1],
-                      offsets=np.array([0, count], np.int32), frame=origins.frame[first:last],
-                      origin=np.zeros(count, np.int32), disk=origins.disk[first:last], end=origins.end[first:last],
-                      position=np.ascontiguousarray(origins.position[first:last]))
-        _kernels(_shift(box, region))[0](*_common_args(tau[first:last], ncross[first:last], one, l_half, region), own,
-                                         0, count, 1, out.ravel(), cnt.ravel(), run.ravel(), bins.ravel(),
-                                         max(count, 1), bins.shape[1])
-    values = out[:, :count].transpose(1, 0, 2)[:, inverse, :]  # sorted order
-    result = np.empty_like(values)
-    result[:, order, :] = values
-    return result.transpose(0, 2, 1).copy()
+    one = Origins(t0_frames=origins.t0_frames[origin_index:origin_index + 1],
+                  offsets=np.array([0, count], np.int32), frame=origins.frame[first:last],
+                  origin=np.zeros(count, np.int32), disk=origins.disk[first:last], end=origins.end[first:last],
+                  position=np.ascontiguousarray(origins.position[first:last]))
+    return coarse_values_all(tau[first:last], ncross[first:last], one, l_values, box=box, region=region)
 
 
 def _shift(box: str, region) -> bool:

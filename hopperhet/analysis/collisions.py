@@ -9,7 +9,7 @@ a window of w frames,
 known when the disk is followed over the whole window (its segment end at or after
 t0 + w), else censored (NaN): a disk that leaves A or is re-inserted meanwhile has no rate.
 Both fields are coarse-grained with the analysis's own l x l boxes
-(:func:`hopperhet.analysis.coarse.coarse_values`: the box mean over the known disks of the
+(:func:`hopperhet.analysis.coarse.coarse_values_all`: the box mean over the known disks of the
 origin, the box rule of the settings), on every m-th origin.  At each l
 
     C(l) = sum (X - <X>_o)(Y - <Y>_o) / sqrt(sum (X - <X>_o)^2 sum (Y - <Y>_o)^2)
@@ -50,16 +50,21 @@ noise's rho).  Both depend on the frame length, which sets what counts as freque
 them across flows at one frame length.  The same with the rate above its time-averaged map
 tells a chain that moves on from a place that always collides more (the depth gradient),
 whose membership never decays.
-"""
-from __future__ import annotations
 
+The per-origin work runs in Taichi kernels, one origin (for the sums of the lifetime, one lag
+and start) per work item: the thresholds (:func:`segment_quantiles`, np.quantile's to the bit),
+the clusters (union-find; a component does not depend on the order of its links) and the
+lifetime's integer sums, so every result is the same whatever the thread count.
+"""
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import coarse
-from .null import shuffled_tau
+from ._taichi import ensure_taichi
+from .null import shuffled_tau, subset_origins
 from .origins import Origins
 
 
@@ -76,12 +81,6 @@ def collision_rates(collisions: np.ndarray, times: np.ndarray, origins: Origins,
     k = np.nonzero(known)[0]
     rate[k] = (total[f1[k], disk[k]] - total[f0[k], disk[k]]) / (times[f1[k]] - times[f0[k]])
     return rate
-
-
-def _coarse(values: np.ndarray, origins: Origins, l_values: np.ndarray, o: int, box: str, region) -> np.ndarray:
-    """[n_A, nl] box means of ``values`` over the known items of origin ``o``."""
-    known = np.isfinite(values).astype(np.int32)
-    return coarse.coarse_values(values[:, None], known, origins, l_values, o, box=box, region=region)[:, 0, :]
 
 
 @dataclass(frozen=True)
@@ -126,15 +125,22 @@ def cross_correlation(rate: np.ndarray, tau_c: np.ndarray, origins: Origins, l_v
                       seed: int = 0, n_blocks: int = 5) -> CrossCorrelation:
     """C(l) between the coarse-grained collision rate and tau_R^c (module docstring)."""
     l_values = np.asarray(l_values, dtype=np.float64)
-    picked = np.arange(0, origins.n_t0, max(int(origin_stride), 1))
+    sub, picked, items = subset_origins(origins, max(int(origin_stride), 1))
     rates = [np.asarray(rate, dtype=np.float64)]
     known = np.isfinite(rates[0]).astype(np.int32)
     rates += [shuffled_tau(rates[0][:, None], known, origins, seed, s)[:, 0] for s in range(int(null_samples))]
+    # box means over each field's known items of the same origin, every picked origin at once: the
+    # rate and its shuffles share their known items, so they go as columns of one field
+    tau_c = np.asarray(tau_c, dtype=np.float64)[items]
+    y_all = coarse.coarse_values_all(tau_c[:, None], np.isfinite(tau_c).astype(np.int32), sub, l_values, box=box,
+                                     region=region)[:, 0, :]
+    r_all = coarse.coarse_values_all(np.stack(rates, axis=1)[items], len(rates) * known[items], sub, l_values,
+                                     box=box, region=region)
     per = np.zeros((len(rates), len(picked), 4, l_values.size))
-    for j, o in enumerate(picked):
-        y = _coarse(np.asarray(tau_c, dtype=np.float64), origins, l_values, int(o), box, region)
-        for k, r in enumerate(rates):
-            per[k, j] = _moments(_coarse(r, origins, l_values, int(o), box, region), y)
+    for j in range(len(picked)):
+        a, b = int(sub.offsets[j]), int(sub.offsets[j + 1])
+        for k in range(len(rates)):
+            per[k, j] = _moments(r_all[a:b, k, :], y_all[a:b])
     total = per.sum(axis=1)
     C = _corr(total[0])
     blocks = np.array_split(np.arange(len(picked)), max(min(n_blocks, len(picked)), 1))
@@ -148,44 +154,155 @@ def cross_correlation(rate: np.ndarray, tau_c: np.ndarray, origins: Origins, l_v
                             origin_stride=int(origin_stride))
 
 
-def _clusters(pos: np.ndarray, radius: np.ndarray, gap: float) -> np.ndarray:
-    """Connected-component labels [n] of disks linked where within (R_i + R_j)(1 + gap)."""
-    n = len(pos)
-    labels = np.arange(n)
-    if n < 2:
-        return labels
-    d = np.sqrt(((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1))
-    i, j = np.nonzero(np.triu(d < (radius[:, None] + radius[None, :]) * (1.0 + gap), 1))
-    while True:  # each pass hands every link the smaller label of its two ends
-        low = np.minimum(labels[i], labels[j])
-        new = labels.copy()
-        np.minimum.at(new, i, low)
-        np.minimum.at(new, j, low)
-        new = new[new]  # and follows labels to their own label
-        if np.array_equal(new, labels):
-            return labels
-        labels = new
+@functools.cache
+def _quantile_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def quantiles(values: nd(dtype=ti.f64, ndim=1), offsets: nd(dtype=ti.i32, ndim=1), picked: nd(dtype=ti.i32, ndim=1),
+                  q: ti.f64, scratch: nd(dtype=ti.f64, ndim=1), out: nd(dtype=ti.f64, ndim=1)):
+        inf = ti.cast(ti.math.inf, ti.f64)
+        for p in range(picked.shape[0]):  # one picked origin per work item, in its own items' slots
+            o = picked[p]
+            a = offsets[o]
+            m = 0
+            for k in range(a, offsets[o + 1]):
+                if ti.abs(values[k]) < inf:  # finite (NaN fails too)
+                    scratch[a + m] = values[k]
+                    m += 1
+            res = inf
+            if m > 0:
+                # NumPy's default ("linear") method, operation for operation
+                h = ti.cast(m - 1, ti.f64) * q
+                below = ti.floor(h)
+                gamma = h - below
+                lo = ti.cast(below, ti.i32)
+                # the lo-th smallest by quickselect (Hoare's partition, middle pivot), which
+                # leaves everything after it in scratch at or above it
+                left = 0
+                right = m - 1
+                while left < right:
+                    pivot = scratch[a + (left + right) // 2]
+                    i = left
+                    j = right
+                    while i <= j:
+                        while scratch[a + i] < pivot:
+                            i += 1
+                        while scratch[a + j] > pivot:
+                            j -= 1
+                        if i <= j:
+                            w = scratch[a + i]
+                            scratch[a + i] = scratch[a + j]
+                            scratch[a + j] = w
+                            i += 1
+                            j -= 1
+                    if lo <= j:
+                        right = j
+                    elif lo >= i:
+                        left = i
+                    else:
+                        break
+                lo_v = scratch[a + lo]
+                hi_v = lo_v
+                for k in range(lo + 1, m):  # the next order statistic: the least of what is left above
+                    hi_v = ti.select(k == lo + 1, scratch[a + k], ti.min(hi_v, scratch[a + k]))
+                diff = hi_v - lo_v
+                res = lo_v + diff * gamma
+                if gamma >= 0.5:
+                    res = hi_v - diff * (1.0 - gamma)
+            out[p] = res
+
+    return quantiles
+
+
+def segment_quantiles(values: np.ndarray, origins: Origins, picked: np.ndarray, quantile: float) -> np.ndarray:
+    """[len(picked)]: ``np.quantile(v, quantile)`` of each picked origin's finite values v (+inf
+    where it has none), from a Taichi kernel, one origin per work item: quickselect for the two
+    order statistics, then NumPy's default ("linear") interpolation operation for operation, so
+    the thresholds are np.quantile's to the bit (tests/test_analysis_collisions.py).  ``picked``:
+    distinct origin indices."""
+    picked = np.ascontiguousarray(picked, dtype=np.int32)
+    out = np.full(picked.size, np.inf)
+    if picked.size and origins.n_items:
+        _quantile_kernel()(np.ascontiguousarray(values, dtype=np.float64), origins.offsets, picked, float(quantile),
+                           np.empty(origins.n_items), out)
+    return out
+
+
+@functools.cache
+def _chain_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def chains(rate: nd(dtype=ti.f64, ndim=1), pos: nd(dtype=ti.f64, ndim=2), radius: nd(dtype=ti.f64, ndim=1),
+               offsets: nd(dtype=ti.i32, ndim=1), picked: nd(dtype=ti.i32, ndim=1), threshold: nd(dtype=ti.f64, ndim=1),
+               gap: ti.f64, min_size: ti.i32, scratch: nd(dtype=ti.i32, ndim=1), parent: nd(dtype=ti.i32, ndim=1),
+               size: nd(dtype=ti.i32, ndim=1), on: nd(dtype=ti.i8, ndim=1)):
+        # one picked origin per work item, in its own items' slots of scratch, parent and size
+        for p in range(picked.shape[0]):
+            o = picked[p]
+            a = offsets[o]
+            thr = threshold[p]
+            m = 0  # the frequent items (known rate at or above the threshold), compacted into scratch
+            for k in range(a, offsets[o + 1]):
+                if rate[k] >= thr:  # NaN (unknown) fails
+                    scratch[a + m] = k
+                    parent[a + m] = m
+                    m += 1
+            for u in range(m):  # union of every linked pair (links within contact, widened by gap)
+                i = scratch[a + u]
+                for v in range(u + 1, m):
+                    j = scratch[a + v]
+                    dx = pos[i, 0] - pos[j, 0]
+                    dy = pos[i, 1] - pos[j, 1]
+                    if ti.sqrt(dx * dx + dy * dy) < (radius[i] + radius[j]) * (1.0 + gap):
+                        ru = u  # the two roots (parent holds slot numbers m within the origin)
+                        while parent[a + ru] != ru:
+                            ru = parent[a + ru]
+                        rv = v
+                        while parent[a + rv] != rv:
+                            rv = parent[a + rv]
+                        if ru != rv:
+                            lo_r = ti.min(ru, rv)
+                            parent[a + ti.max(ru, rv)] = lo_r
+            for u in range(m):
+                size[a + u] = 0
+            for u in range(m):
+                r = u
+                while parent[a + r] != r:
+                    r = parent[a + r]
+                parent[a + u] = r  # flattened: every member points at its root
+                size[a + r] += 1
+            for u in range(m):
+                if size[a + parent[a + u]] >= min_size:
+                    on[scratch[a + u]] = ti.cast(1, ti.i8)
+
+    return chains
 
 
 def on_chains(rate: np.ndarray, origins: Origins, radius: np.ndarray, *, quantile: float = 0.8, gap: float = 0.05,
               min_size: int = 3, origin_stride: int = 8, only=None) -> tuple[np.ndarray, np.ndarray]:
     """(on [n_items] bool: the item sits on a chain; looked [n_items] bool: the item was looked
     at, its origin one of every ``origin_stride``-th (or of the origin indices ``only``) and its
-    rate known); module docstring."""
-    on = np.zeros(origins.n_items, bool)
-    looked = np.zeros(origins.n_items, bool)
-    picked = range(0, origins.n_t0, max(int(origin_stride), 1)) if only is None else only
-    for o in picked:
-        a, b = int(origins.offsets[o]), int(origins.offsets[o + 1])
-        idx = a + np.nonzero(np.isfinite(rate[a:b]))[0]
-        if idx.size == 0:
-            continue
-        looked[idx] = True
-        freq = idx[rate[idx] >= np.quantile(rate[idx], quantile)]
-        labels = _clusters(origins.position[freq], radius[freq], gap)
-        _, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
-        on[freq[counts[inverse] >= min_size]] = True
-    return on, looked
+    rate known); module docstring.  The clusters come from a Taichi kernel, one origin per work
+    item (a component does not depend on the order its links are joined in)."""
+    rate = np.ascontiguousarray(rate, dtype=np.float64)
+    picked = np.unique(np.asarray(range(0, origins.n_t0, max(int(origin_stride), 1)) if only is None else list(only),
+                                  dtype=np.int32))  # each origin once: a work item owns its origin's slots
+    known = np.isfinite(rate)
+    sel = np.zeros(origins.n_t0, bool)
+    sel[picked] = True
+    looked = known & sel[origins.origin]
+    threshold = segment_quantiles(rate, origins, picked, quantile)
+    on = np.zeros(origins.n_items, np.int8)
+    if picked.size and origins.n_items:
+        scratch = np.empty(origins.n_items, np.int32)
+        _chain_kernel()(rate, np.ascontiguousarray(origins.position, dtype=np.float64),
+                        np.ascontiguousarray(radius, dtype=np.float64), origins.offsets, picked, threshold, float(gap),
+                        int(min_size), scratch, np.empty_like(scratch), np.empty_like(scratch), on)
+    return on.astype(bool), looked
 
 
 @dataclass(frozen=True)
@@ -233,23 +350,59 @@ def _first_below(lag_time: np.ndarray, a: np.ndarray, level: float) -> float:
     return float(t0 + (a0 - level) / (a0 - a1) * (t1 - t0))
 
 
+@functools.cache
+def _lag_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def lag_sums(member: nd(dtype=ti.i8, ndim=2), starts: nd(dtype=ti.i64, ndim=1), block: nd(dtype=ti.i32, ndim=1),
+                 n_lags: ti.i32, out: nd(dtype=ti.i64, ndim=3)):
+        n_disks = member.shape[1]
+        for k, j in ti.ndrange(n_lags, starts.shape[0]):  # one (lag, start) per work item
+            s = starts[j]
+            n = ti.cast(0, ti.i64)
+            sx = ti.cast(0, ti.i64)
+            sy = ti.cast(0, ti.i64)
+            sxy = ti.cast(0, ti.i64)
+            for i in range(n_disks):
+                x = ti.cast(member[s, i], ti.i32)
+                y = ti.cast(member[s + k, i], ti.i32)
+                ok = (x >= 0) & (y >= 0)
+                n += ti.select(ok, 1, 0)
+                sx += ti.select(ok, x, 0)
+                sy += ti.select(ok, y, 0)
+                sxy += ti.select(ok, x * y, 0)
+            b = block[j]
+            # integer sums: exact, so the atomics' order does not matter
+            ti.atomic_add(out[b, k, 0], n)
+            ti.atomic_add(out[b, k, 1], sx)
+            ti.atomic_add(out[b, k, 2], sy)
+            ti.atomic_add(out[b, k, 3], sxy)
+
+    return lag_sums
+
+
 def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, max_lag: int, *,
                 n_blocks: int = 5) -> ChainPersistence:
     """Membership autocorrelation over rows of ``member`` [R, N] (consecutive frames, row
     lag k at ``lag_time[k]``): for each lag k <= max_lag the Pearson correlation of
     (member[s, i], member[s + k, i]) over the start rows ``starts`` and the disks known at
-    both; jackknife over blocks of consecutive starts."""
+    both; jackknife over blocks of consecutive starts.  The sums (n, sum x, sum y, sum xy) per
+    block of starts and lag come from a Taichi kernel, one (lag, start) per work item."""
     max_lag = int(min(max_lag, member.shape[0] - 1 - int(np.min(starts, initial=0))))
     starts = np.asarray(starts, dtype=np.int64)
     starts = starts[starts + max_lag < member.shape[0]]
-    sums = np.zeros((len(starts), max_lag + 1, 4))
-    for j, s in enumerate(starts):
-        x = member[s][None, :]
-        y = member[s: s + max_lag + 1]  # [K + 1, N]
-        ok = (x >= 0) & (y >= 0)
-        xo, yo = np.where(ok, x, 0).astype(np.int64), np.where(ok, y, 0).astype(np.int64)
-        sums[j] = np.stack([ok.sum(axis=1), xo.sum(axis=1), yo.sum(axis=1), (xo * yo).sum(axis=1)], axis=1)
-    total = sums.sum(axis=0)
+    blocks = np.array_split(np.arange(len(starts)), max(min(int(n_blocks), len(starts)), 1))
+    block = np.zeros(len(starts), np.int32)
+    for b, rows in enumerate(blocks):
+        block[rows] = b
+    block_sums = np.zeros((len(blocks), max_lag + 1, 4), np.int64)
+    if len(starts) and member.shape[1]:
+        _lag_kernel()(np.ascontiguousarray(member, dtype=np.int8), np.ascontiguousarray(starts), block, max_lag + 1,
+                      block_sums)
+    block_sums = block_sums.astype(np.float64)  # exact: counts far below 2^53
+    total = block_sums.sum(axis=0)
     a = _pearson(total)
     lags = np.arange(max_lag + 1)
     lt = np.asarray(lag_time[: max_lag + 1], dtype=np.float64)
@@ -261,10 +414,9 @@ def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, ma
 
     life, life_n = lives(a)
     a_err, life_err, life_n_err = np.full(a.shape, np.nan), math.nan, math.nan
-    blocks = np.array_split(np.arange(len(starts)), max(min(int(n_blocks), len(starts)), 1))
     if len(blocks) > 1:
         g = len(blocks)
-        jack = np.array([_pearson(total - sums[b].sum(axis=0)) for b in blocks])
+        jack = np.array([_pearson(total - block_sums[b]) for b in range(g)])
         a_err = np.sqrt((g - 1) / g * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0))
         jl = np.array([lives(row) for row in jack])
         for col in range(2):
