@@ -444,9 +444,11 @@ def coarse_values_all(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_v
             kernel(*args, own, first, count, 1, out.ravel(), cnt.ravel(), run.ravel(), bins.ravel(), chunk_cap,
                    bins.shape[1])
             values[first:first + count] = out[:, :count].transpose(1, 0, 2)
-    result = np.empty((n, l_values.size, nr))
-    result[:, order, :] = values[:, inverse, :]  # back from the sorted, distinct l
-    return result.transpose(0, 2, 1).copy()
+    if uniq.size != l_values.size or np.any(order != np.arange(l_values.size)):  # back from the sorted, distinct l
+        result = np.empty((n, l_values.size, nr))
+        result[:, order, :] = values[:, inverse, :]
+        values = result
+    return values.transpose(0, 2, 1).copy()
 
 
 def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_values: np.ndarray,

@@ -73,13 +73,18 @@ def collision_rates(collisions: np.ndarray, times: np.ndarray, origins: Origins,
     (module docstring); ``collisions`` [F, N] per-frame counts (Trajectory.collisions)."""
     if not (isinstance(window, (int, np.integer)) and window >= 1):
         raise ValueError(f"window = {window!r}: expected a number of frames >= 1")
-    total = np.cumsum(np.asarray(collisions, dtype=np.int64), axis=0)
+    collisions = np.asarray(collisions)
     f0, disk = origins.frame.astype(np.int64), origins.disk.astype(np.int64)
     f1 = f0 + int(window)
     known = (f1 <= origins.end) & (f1 < len(times))
     rate = np.full(origins.n_items, np.nan)
     k = np.nonzero(known)[0]
-    rate[k] = (total[f1[k], disk[k]] - total[f0[k], disk[k]]) / (times[f1[k]] - times[f0[k]])
+    if window == 1:  # one frame's count itself (the running sums' difference, without them)
+        counts = collisions[f1[k], disk[k]].astype(np.int64)
+    else:
+        total = np.cumsum(collisions.astype(np.int64), axis=0)
+        counts = total[f1[k], disk[k]] - total[f0[k], disk[k]]
+    rate[k] = counts / (times[f1[k]] - times[f0[k]])
     return rate
 
 
@@ -124,34 +129,61 @@ def cross_correlation(rate: np.ndarray, tau_c: np.ndarray, origins: Origins, l_v
                       box: str = "shift", region=None, origin_stride: int = 8, null_samples: int = 2,
                       seed: int = 0, n_blocks: int = 5) -> CrossCorrelation:
     """C(l) between the coarse-grained collision rate and tau_R^c (module docstring)."""
+    return cross_correlations([(rate, tau_c)], origins, l_values, box=box, region=region, origin_stride=origin_stride,
+                              null_samples=null_samples, seed=seed, n_blocks=n_blocks)[0]
+
+
+def cross_correlations(pairs, origins: Origins, l_values: np.ndarray, *, box: str = "shift", region=None,
+                       origin_stride: int = 8, null_samples: int = 2, seed: int = 0,
+                       n_blocks: int = 5) -> list[CrossCorrelation]:
+    """:func:`cross_correlation` of each (rate, tau_c) of ``pairs``, coarse-graining together the
+    fields that share their known items (the rates and their shuffles in one launch, the tau_c in
+    another, when each kind has the same known items throughout, as a field and the same field
+    with its static map removed do): the same numbers as one call per pair."""
     l_values = np.asarray(l_values, dtype=np.float64)
     sub, picked, items = subset_origins(origins, max(int(origin_stride), 1))
-    rates = [np.asarray(rate, dtype=np.float64)]
-    known = np.isfinite(rates[0]).astype(np.int32)
-    rates += [shuffled_tau(rates[0][:, None], known, origins, seed, s)[:, 0] for s in range(int(null_samples))]
-    # box means over each field's known items of the same origin, every picked origin at once: the
-    # rate and its shuffles share their known items, so they go as columns of one field
-    tau_c = np.asarray(tau_c, dtype=np.float64)[items]
-    y_all = coarse.coarse_values_all(tau_c[:, None], np.isfinite(tau_c).astype(np.int32), sub, l_values, box=box,
-                                     region=region)[:, 0, :]
-    r_all = coarse.coarse_values_all(np.stack(rates, axis=1)[items], len(rates) * known[items], sub, l_values,
-                                     box=box, region=region)
-    per = np.zeros((len(rates), len(picked), 4, l_values.size))
-    for j in range(len(picked)):
-        a, b = int(sub.offsets[j]), int(sub.offsets[j + 1])
-        for k in range(len(rates)):
-            per[k, j] = _moments(r_all[a:b, k, :], y_all[a:b])
-    total = per.sum(axis=1)
-    C = _corr(total[0])
-    blocks = np.array_split(np.arange(len(picked)), max(min(n_blocks, len(picked)), 1))
-    err = np.full(l_values.size, np.nan)
-    if len(blocks) > 1:
-        jack = np.array([_corr(total[0] - per[0, b].sum(axis=0)) for b in blocks])
-        g = len(blocks)
-        err = np.sqrt((g - 1) / g * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0))
-    null = np.array([_corr(t) for t in total[1:]]).reshape(-1, l_values.size)
-    return CrossCorrelation(l=l_values, C=C, C_err=err, null=null, n_pairs=total[0, 0].astype(np.int64),
-                            origin_stride=int(origin_stride))
+    xs, ys = [], []  # per pair: the rate and its shuffles; tau_c
+    for rate, tau_c in pairs:
+        rate = np.asarray(rate, dtype=np.float64)
+        known = np.isfinite(rate).astype(np.int32)
+        xs.append([rate] + [shuffled_tau(rate[:, None], known, origins, seed, s)[:, 0] for s in range(int(null_samples))])
+        ys.append(np.asarray(tau_c, dtype=np.float64))
+
+    def box_means(fields):
+        """[n_sub, len(fields), nl] box means over each field's known items of its origin, every
+        picked origin at once; one launch for fields with the same known items."""
+        out = np.empty((sub.n_items, len(fields), l_values.size))
+        groups: dict[bytes, list[int]] = {}
+        for k, f in enumerate(fields):
+            groups.setdefault(np.packbits(np.isfinite(f[items])).tobytes(), []).append(k)
+        for cols in groups.values():
+            stack = np.stack([fields[k][items] for k in cols], axis=1)
+            known = np.isfinite(stack[:, 0]).astype(np.int32) * len(cols)
+            out[:, cols, :] = coarse.coarse_values_all(stack, known, sub, l_values, box=box, region=region)
+        return out
+
+    x_all = box_means([x for group in xs for x in group])
+    y_all = box_means(ys)
+    results = []
+    for p in range(len(pairs)):
+        n_x = len(xs[p])
+        per = np.zeros((n_x, len(picked), 4, l_values.size))
+        for j in range(len(picked)):
+            a, b = int(sub.offsets[j]), int(sub.offsets[j + 1])
+            for k in range(n_x):
+                per[k, j] = _moments(x_all[a:b, p * n_x + k, :], y_all[a:b, p, :])
+        total = per.sum(axis=1)
+        C = _corr(total[0])
+        blocks = np.array_split(np.arange(len(picked)), max(min(n_blocks, len(picked)), 1))
+        err = np.full(l_values.size, np.nan)
+        if len(blocks) > 1:
+            jack = np.array([_corr(total[0] - per[0, b].sum(axis=0)) for b in blocks])
+            g = len(blocks)
+            err = np.sqrt((g - 1) / g * ((jack - jack.mean(axis=0)) ** 2).sum(axis=0))
+        null = np.array([_corr(t) for t in total[1:]]).reshape(-1, l_values.size)
+        results.append(CrossCorrelation(l=l_values, C=C, C_err=err, null=null,
+                                        n_pairs=total[0, 0].astype(np.int64), origin_stride=int(origin_stride)))
+    return results
 
 
 @functools.cache

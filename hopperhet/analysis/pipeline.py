@@ -448,18 +448,15 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
     window = int(round(window_t / dt))
     rate = collisions_mod.collision_rates(traj.collisions, traj.times, prep.origins, window)
 
-    def correlate(x, y):
-        return collisions_mod.cross_correlation(x, y, prep.origins, l_values, box=settings.box, region=prep.region,
-                                                origin_stride=settings.null_origin_stride,
-                                                null_samples=settings.null_samples, seed=settings.null_seed,
-                                                n_blocks=settings.n_blocks)
-
-    cc = correlate(rate, tau_c)
-    # the same with each field's time-averaged map (static.py, static_cell) removed: a static
-    # gradient across the channel correlates the two fields without any dynamics
+    # the correlation, and the same with each field's time-averaged map (static.py, static_cell)
+    # removed: a static gradient across the channel correlates the two fields without any dynamics
     fields = np.column_stack([rate, tau_c])
     bare = fields - static.static_map(fields, prep.origins, prep.region, settings.static_cell).per_item
-    cs = correlate(bare[:, 0], bare[:, 1])
+    cc, cs = collisions_mod.cross_correlations([(rate, tau_c), (bare[:, 0], bare[:, 1])], prep.origins, l_values,
+                                               box=settings.box, region=prep.region,
+                                               origin_stride=settings.null_origin_stride,
+                                               null_samples=settings.null_samples, seed=settings.null_seed,
+                                               n_blocks=settings.n_blocks)
     # chains (of frequent colliders by the rate itself, and by the rate above its local mean)
     # and the share of each mobility group (msd.GROUPS, as for the MSD) that sits on one
     radius = 0.5 * (np.ones(prep.origins.n_items) if traj.diameters is None else traj.diameters[prep.origins.disk])
