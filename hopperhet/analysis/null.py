@@ -96,12 +96,15 @@ def sampled_null_xi(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, or
     l_values = np.asarray(l_values, dtype=np.float64)
     dl = np.diff(l_values)
     per_origin = np.empty((k, sub.n_t0, nr))
+    # the k shuffles as columns of one field, interleaved by r (column q k + s: shuffle s at r_q),
+    # so that an item censored beyond r_q is censored beyond column q k + k - 1: a prefix, as one
+    # shuffle's; one coarse-graining then serves them all, each column as alone
+    perms = np.stack([shuffled_tau(tau_s, ncross_s, sub, seed, s) for s in range(k)], axis=2)  # [n, nr, k]
+    sums = coarse_sums(perms.reshape(len(tau_s), nr * k), k * np.asarray(ncross_s, dtype=np.int32),
+                       np.repeat(tau_bar_s, k, axis=1), sub, l_values, blocks, sub.n_t0, box=box, region=region,
+                       histograms=False, null_expectation=False, chunk_items=chunk_items, progress=progress)
     for s in range(k):
-        perm = shuffled_tau(tau_s, ncross_s, sub, seed, s)
-        sums = coarse_sums(perm, ncross_s, tau_bar_s, sub, l_values, blocks, sub.n_t0, box=box, region=region,
-                           histograms=False, null_expectation=False, chunk_items=chunk_items,
-                           progress=None if progress is None else (lambda f, s=s: progress((s + f) / k)))
-        num = sums.numerator  # [n_sub, nr, nl]
+        num = sums.numerator[:, s::k, :]  # [n_sub, nr, nl]
         with np.errstate(invalid="ignore", divide="ignore"):
             per_origin[s] = ((num[:, :, 1:] + num[:, :, :-1]) * 0.5 * dl).sum(axis=-1) / denominator[None, :]
     scale = origins.n_t0 / sub.n_t0

@@ -410,20 +410,27 @@ def _chi4(traj: Trajectory, prep: Prepared, settings: AnalysisSettings, l_values
     xi4 = np.full((4, len(rows)), np.nan)  # xi4, its error, xi4_null, the excess's error
     sub, _, items = null.subset_origins(origins, settings.null_origin_stride)
     blocks, n_blocks = block_of_origin(sub.n_t0, settings.n_blocks)
-    for b, row in enumerate(rows):
-        if row.peak < 0 or sub.n_items == 0:
-            continue
-        # the overlap field at t* coarse-grained like tau_R (every m-th origin, as the null's samples):
-        # xi_4 = integral of its m2(l) over l, beside its permutation null
-        field = q[items, b, row.peak].astype(np.float64)[:, None]
-        field[field < 0] = np.nan
-        known = np.isfinite(field[:, 0]).astype(np.int32)
-        sums = coarse.coarse_sums(field, known, relaxation.mean_per_origin(field, sub), sub, l_values, blocks,
+    # the overlap field at t* coarse-grained like tau_R (every m-th origin, as the null's samples):
+    # xi_4 = integral of its m2(l) over l, beside its permutation null.  An item known at a lag is
+    # known at every shorter one, so the fields ordered by their peak lag are censored as a prefix,
+    # as tau_R over r: one coarse-graining serves every probe length, column by column as alone
+    order = sorted((b for b, row in enumerate(rows) if row.peak >= 0), key=lambda b: rows[b].peak)
+    if order and sub.n_items:
+        fields = np.stack([q[items, b, rows[b].peak] for b in order], axis=1).astype(np.float64)
+        fields[fields < 0] = np.nan
+        known = np.isfinite(fields)
+        ncross = known.sum(axis=1).astype(np.int32)
+        assert np.array_equal(known, np.arange(len(order))[None, :] < ncross[:, None])  # nested, as argued
+        sums = coarse.coarse_sums(fields, ncross, relaxation.mean_per_origin(fields, sub), sub, l_values, blocks,
                                   n_blocks, box=settings.box, region=prep.region, histograms=False,
                                   chunk_items=settings.chunk_items)
-        errors = jackknife(sums, np.array([row.a]), l_values, np.array([True]))
-        xi4[:, b] = (coarse.xi_of_r(sums.m2(), l_values)[0], errors.xi[0],
-                     coarse.xi_of_r(sums.m2(null=True), l_values)[0], errors.xi_excess[0])
+        xi, xi_null = coarse.xi_of_r(sums.m2(), l_values), coarse.xi_of_r(sums.m2(null=True), l_values)
+        for c, b in enumerate(order):
+            one = coarse.CoarseSums(numerator=sums.numerator[:, c:c + 1], denominator=sums.denominator[:, c:c + 1],
+                                    null_numerator=sums.null_numerator[:, c:c + 1], hist=sums.hist[c:c + 1],
+                                    edges=sums.edges)
+            errors = jackknife(one, np.array([rows[b].a]), l_values, np.array([True]))
+            xi4[:, b] = (xi[c], errors.xi[0], xi_null[c], errors.xi_excess[0])
     return {"a": np.asarray(settings.chi4_a, dtype=np.float64), "lag": lags.astype(np.int64),
             "lag_time": rows[0].lag_time, "censored": rows[0].censored, "Q": stack("Q"), "chi4": stack("chi4"),
             "chi4_err": stack("chi4_err"), "t_star": stack("t_star"), "chi4_star": stack("chi4_star"),
