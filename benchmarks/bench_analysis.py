@@ -1,7 +1,7 @@
 """Benchmark of the analysis at paper scale, and of the MSD against freud.
 
     python -m benchmarks.bench_analysis [--frames 10000] [--disks 1000] [--threads N] [--runs 3]
-        [--msd-repeats 3] [--msd-only]
+        [--collision-rate R] [--msd-repeats 3] [--msd-only]
 
 1. A synthetic paper-scale record (default 10^4 snapshots of 1000 disks,
    :func:`hopperhet.analysis.synthetic.channel_flow`) is written as an H5MD file.
@@ -13,6 +13,9 @@
    allocation (Taichi's own memory is not traced), untimed, since tracing slows the NumPy
    parts by a fifth.  Targets (the analysis with its permutation null, issue 13):
    run_analysis in <= 10 s on 2 cores (the median) and <= 4 GB (every run).
+   ``--collision-rate R`` times the same record with per-disk collision counts (Poisson, R per
+   time unit, twice that in the slow domains) as well, so that the collisions stage (issue 15)
+   runs: ``analysis_with_collisions``.
 3. MSD against ``freud.msd.MSD`` (window mode) on the same data: the record's flow-subtracted
    displacements with re-insertion jumps removed, every disk followed over the whole record,
    every frame a time origin.  freud gives all lags by FFT; hopperhet evaluates its
@@ -203,6 +206,9 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--output", default=os.path.join(HERE, "results", "analysis.json"))
     ap.add_argument("--runs", type=int, default=3, help="timed analysis runs (each in a fresh process; median reported)")
+    ap.add_argument("--collision-rate", type=float, default=None,
+                    help="also time the record with per-disk collision counts at this rate per time unit "
+                         "(the collisions stage of issue 15); recorded as analysis_with_collisions")
     ap.add_argument("--child", nargs=2, metavar=("RUN", "OUT"), help=argparse.SUPPRESS)
     ap.add_argument("--trace", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--msd-repeats", type=int, default=3, help="interleaved MSD runs of each code (min reported)")
@@ -228,21 +234,31 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         write_h5md(channel_flow(n_disks=args.disks, n_frames=args.frames, seed=1), run_path)
         t_gen = time.perf_counter() - t
-        def analysis_child(*extra):
-            return json.loads(subprocess.run(cmd + ["--child", run_path, out_path, *extra], check=True, cwd=str(ROOT),
+        def analysis_child(path, *extra):
+            return json.loads(subprocess.run(cmd + ["--child", path, out_path, *extra], check=True, cwd=str(ROOT),
                                              capture_output=True, text=True).stdout.strip().splitlines()[-1])
 
+        def timed(path):
+            """The median of --runs timed children (all listed), after one that fills the kernel cache."""
+            analysis_child(path)
+            runs = [analysis_child(path) for _ in range(max(1, args.runs))]
+            walls = [r["wall_s"]["analysis"] for r in runs]
+            out = runs[walls.index(sorted(walls)[len(walls) // 2])]
+            out.update(analysis_s_runs=walls, peak_rss_gb_runs=[r["peak_rss_gb"] for r in runs])
+            return out
+
+        with_collisions = None
         if not args.msd_only:
-            analysis_child()  # compiles the kernels into the cache: the timed runs load them
-            runs = [analysis_child() for _ in range(max(1, args.runs))]
-            traced = analysis_child("--trace")
-            walls = sorted(r["wall_s"]["analysis"] for r in runs)
-            analysis = runs[[r["wall_s"]["analysis"] for r in runs].index(walls[len(walls) // 2])]
-            analysis.update(analysis_s_runs=[r["wall_s"]["analysis"] for r in runs],
-                            peak_rss_gb_runs=[r["peak_rss_gb"] for r in runs],
-                            peak_traced_gb=traced["peak_traced_gb"],
+            analysis = timed(run_path)
+            traced = analysis_child(run_path, "--trace")
+            analysis.update(peak_traced_gb=traced["peak_traced_gb"],
                             traced_run={"analysis_s": traced["wall_s"]["analysis"],
                                         "peak_rss_gb": traced["peak_rss_gb"]})
+            if args.collision_rate is not None:
+                coll_path = os.path.join(tmp, "run_collisions.h5")
+                write_h5md(channel_flow(n_disks=args.disks, n_frames=args.frames, seed=1,
+                                        collision_rate=args.collision_rate), coll_path)
+                with_collisions = {"collision_rate": args.collision_rate, **timed(coll_path)}
         msd = json.loads(subprocess.run(cmd + ["--msd-child", run_path], check=True, cwd=str(ROOT),
                                         capture_output=True, text=True).stdout.strip().splitlines()[-1])
         size = os.path.getsize(run_path)
@@ -267,7 +283,10 @@ def main(argv=None) -> int:
         "analysis": analysis,
         "targets": {"analysis_wall_s": 10, "memory_gb": 4,
                     "met": analysis["wall_s"]["analysis"] <= 10 and max(analysis["peak_rss_gb_runs"]) <= 4,
-                    "judged_on": "the median of the timed runs; the largest peak RSS of any run"},
+                    "judged_on": "the median of the timed runs; the largest peak RSS of any run",
+                    "met_with_collisions": None if with_collisions is None else
+                    with_collisions["wall_s"]["analysis"] <= 10 and max(with_collisions["peak_rss_gb_runs"]) <= 4},
+        "analysis_with_collisions": with_collisions,
         "msd_vs_freud": msd,
         "machine": machine,
         "versions": versions,
