@@ -185,3 +185,42 @@ def test_planted_domains_give_a_peak_in_xi(planted):
 
 def test_xi_star_grows_with_domain_size(planted):
     assert planted[8].xi_star > 1.5 * planted[4].xi_star
+
+
+def test_origin_statistics_are_the_per_origin_numpy_ones(taichi_runtime):
+    """Counts, extremes and the mean's reference exact; sums in item order: equal to a running sum
+    in that order, bit for bit, and to NumPy's to round-off."""
+    from hopperhet.analysis.coarse import deviation_range, origin_moments
+    from hopperhet.analysis.origins import Origins
+    from hopperhet.analysis.relaxation import mean_per_origin, origin_statistics
+
+    rng = np.random.default_rng(11)
+    counts = rng.integers(0, 50, size=40)
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    n = int(offsets[-1])
+    origins = Origins(t0_frames=np.arange(40, dtype=np.int32), offsets=offsets, frame=np.zeros(n, np.int32),
+                      origin=np.repeat(np.arange(40), counts).astype(np.int32), disk=np.zeros(n, np.int32),
+                      end=np.zeros(n, np.int32), position=np.zeros((n, 2)))
+    tau = rng.exponential(3.0, (n, 5))
+    tau[rng.random(tau.shape) < 0.3] = np.nan
+    st = origin_statistics(tau, origins)
+    mean, var, m = origin_moments(tau, origins)
+    for o in range(40):
+        seg = tau[offsets[o]:offsets[o + 1]]
+        for q in range(5):
+            x = seg[np.isfinite(seg[:, q]), q]
+            running = 0.0
+            for v in x:
+                running += v
+            assert st["count"][o, q] == m[o, q] == x.size and st["total"][o, q] == running
+            if x.size:
+                assert mean[o, q] == running / x.size and mean[o, q] == pytest.approx(x.mean(), rel=1e-14)
+                dev = x - mean[o, q]
+                assert var[o, q] == pytest.approx(np.mean(dev * dev), rel=1e-12)
+                assert (st["lo"][o, q], st["hi"][o, q]) == (dev.min(), dev.max())
+            else:
+                assert np.isnan(mean[o, q]) and var[o, q] == 0.0
+    assert np.array_equal(mean_per_origin(tau, origins), mean, equal_nan=True)
+    finite = np.isfinite(tau - mean[origins.origin])
+    dev = (tau - mean[origins.origin])[finite]
+    assert deviation_range(tau, mean, origins) == (dev.min(), dev.max())

@@ -82,17 +82,6 @@ def first_passage_times(times: np.ndarray, steps: np.ndarray, origins: Origins,
     return tau, ncross
 
 
-def segment_sum(values: np.ndarray, offsets: np.ndarray, dtype=None) -> np.ndarray:
-    """Sums of ``values[offsets[k]:offsets[k+1]]`` along axis 0, for every k (0 for empty segments),
-    accumulated in ``dtype`` (default: the values' own), without converting ``values`` whole."""
-    n_seg = len(offsets) - 1
-    out = np.zeros((n_seg,) + values.shape[1:], dtype=dtype or values.dtype)
-    nonempty = np.nonzero(offsets[1:] > offsets[:-1])[0]
-    if nonempty.size:
-        out[nonempty] = np.add.reduceat(values, offsets[nonempty], axis=0, dtype=out.dtype)
-    return out
-
-
 @functools.cache
 def _statistics_kernel():
     ti = ensure_taichi()
@@ -141,7 +130,7 @@ def origin_statistics(values: np.ndarray, origins: Origins, ref: np.ndarray | No
     [n_t0, nr] (default: the origin's own mean, total / count).  Each [n_t0, nr].
 
     One Taichi work item per origin adds its values one by one in item order, so the sums do not
-    depend on the thread count.  (``np.add.reduceat`` along axis 0, used here before, adds in an
+    depend on the thread count.  (``np.add.reduceat`` along axis 0, used before, adds in an
     order of its own: the last bits of a mean differ between the two, 2e-15 relative at most on a
     paper-scale record.)
     """
