@@ -205,7 +205,8 @@ def main(argv=None) -> int:
     ap.add_argument("--disks", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--output", default=os.path.join(HERE, "results", "analysis.json"))
-    ap.add_argument("--runs", type=int, default=3, help="timed analysis runs (each in a fresh process; median reported)")
+    ap.add_argument("--runs", type=int, default=3,
+                    help="timed analysis runs (each in a fresh process; median reported)")
     ap.add_argument("--collision-rate", type=float, default=None,
                     help="also time the record with per-disk collision counts at this rate per time unit "
                          "(the collisions stage of issue 15); recorded as analysis_with_collisions")

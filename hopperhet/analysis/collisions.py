@@ -142,12 +142,15 @@ def cross_correlations(pairs, origins: Origins, l_values: np.ndarray, *, box: st
     with its static map removed do): the same numbers as one call per pair."""
     l_values = np.asarray(l_values, dtype=np.float64)
     sub, picked, items = subset_origins(origins, max(int(origin_stride), 1))
-    xs, ys = [], []  # per pair: the rate and its shuffles; tau_c
+    ids = np.nonzero(items)[0]
+    xs, ys = [], []  # per pair, on the picked origins' items: the rate and its shuffles; tau_c
     for rate, tau_c in pairs:
-        rate = np.asarray(rate, dtype=np.float64)
+        rate = np.asarray(rate, dtype=np.float64)[items]
         known = np.isfinite(rate).astype(np.int32)
-        xs.append([rate] + [shuffled_tau(rate[:, None], known, origins, seed, s)[:, 0] for s in range(int(null_samples))])
-        ys.append(np.asarray(tau_c, dtype=np.float64))
+        # the picked origins shuffled alone, each as it would be among all the origins
+        xs.append([rate] + [shuffled_tau(rate[:, None], known, sub, seed, s, item_ids=ids,
+                                         n_total=origins.n_items)[:, 0] for s in range(int(null_samples))])
+        ys.append(np.asarray(tau_c, dtype=np.float64)[items])
 
     def box_means(fields):
         """[n_sub, len(fields), nl] box means over each field's known items of its origin, every
@@ -155,9 +158,9 @@ def cross_correlations(pairs, origins: Origins, l_values: np.ndarray, *, box: st
         out = np.empty((sub.n_items, len(fields), l_values.size))
         groups: dict[bytes, list[int]] = {}
         for k, f in enumerate(fields):
-            groups.setdefault(np.packbits(np.isfinite(f[items])).tobytes(), []).append(k)
+            groups.setdefault(np.packbits(np.isfinite(f)).tobytes(), []).append(k)
         for cols in groups.values():
-            stack = np.stack([fields[k][items] for k in cols], axis=1)
+            stack = np.stack([fields[k] for k in cols], axis=1)
             known = np.isfinite(stack[:, 0]).astype(np.int32) * len(cols)
             out[:, cols, :] = coarse.coarse_values_all(stack, known, sub, l_values, box=box, region=region)
         return out

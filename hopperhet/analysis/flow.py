@@ -90,8 +90,8 @@ def flow_subtracted_steps(positions: np.ndarray, times: np.ndarray, v_f: np.ndar
     if out.size:
         if positions.size >= 2**31:
             raise ValueError("arrays beyond 2^31 elements are not supported by the kernels; use fewer frames")
-        _steps_kernel()(np.ascontiguousarray(positions, dtype=np.float64), np.ascontiguousarray(times, dtype=np.float64),
-                        np.ascontiguousarray(v_f, dtype=np.float64), out)
+        _steps_kernel()(np.ascontiguousarray(positions, dtype=np.float64),
+                        np.ascontiguousarray(times, dtype=np.float64), np.ascontiguousarray(v_f, dtype=np.float64), out)
     return out
 
 

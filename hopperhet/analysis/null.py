@@ -25,15 +25,21 @@ import numpy as np
 from .coarse import coarse_sums
 from .origins import Origins
 
-def shuffled_tau(tau: np.ndarray, ncross: np.ndarray, origins: Origins, seed: int, sample: int) -> np.ndarray:
+def shuffled_tau(tau: np.ndarray, ncross: np.ndarray, origins: Origins, seed: int, sample: int, *,
+                 item_ids: np.ndarray | None = None, n_total: int | None = None) -> np.ndarray:
     """tau [n_items, nr] with every column's uncensored values permuted within each origin.
 
     Censored entries (NaN, q >= ncross) stay where they are; shuffle ``sample`` of ``seed``.
+    Each item's random key comes from its number: ``item_ids`` (default 0..n_items-1) among
+    ``n_total`` items (default n_items), so that shuffling a subset of whole origins of a larger
+    set, given their numbers there, permutes them as shuffling the whole set would.
     """
     from hopperhet.rng import STREAM_NULL, hash64
 
     n_items = origins.n_items
-    keys = hash64(seed, STREAM_NULL, np.uint64(sample) * np.uint64(n_items) + np.arange(n_items, dtype=np.uint64))
+    ids = np.arange(n_items, dtype=np.uint64) if item_ids is None else np.asarray(item_ids, dtype=np.uint64)
+    total = n_items if n_total is None else int(n_total)
+    keys = hash64(seed, STREAM_NULL, np.uint64(sample) * np.uint64(total) + ids)
     order = np.lexsort((keys, origins.origin))  # grouped by origin, random within each
     out = np.array(tau, dtype=np.float64, copy=True)
     ncross_order = ncross[order]
