@@ -353,6 +353,32 @@ def _chunks(origins: Origins, chunk_items: int):
             yield start, k
 
 
+class _ValuePass:
+    """The value kernel over chunks of whole origins (:func:`_chunks`, at most ``chunk_cap``
+    centres), with its work arrays: after :meth:`run`, ``out`` [nl, chunk_cap + 1, nr] holds the
+    chunk's values and ``cnt`` [nl, chunk_cap + 1, nr + 1] their uncensored counts (one spare
+    centre per l, so that a centre's rows for successive l do not lie a multiple of 4 KiB apart,
+    4096 centres x 30 r x 8 bytes, where they would compete for one L1 set)."""
+
+    def __init__(self, tau, ncross, origins: Origins, l_half: np.ndarray, own: int, box: str, region,
+                 chunk_cap: int):
+        nr, nl = tau.shape[1], l_half.size
+        self.args = _common_args(tau, ncross, origins, l_half, region)
+        self.ncross = self.args[2]  # the contiguous i32 copy _common_args made for the kernels
+        self.kernel = _kernels(_shift(box, region))[0]
+        self.own, self.n_c = own, chunk_cap + 1
+        self.out = np.empty((nl, self.n_c, nr))
+        self.cnt = np.empty((nl, self.n_c, nr + 1), np.int32)
+        self.run_ = np.empty((chunk_cap, 2, nr))
+        self.bins = np.empty((chunk_cap, int(origins.counts().max(initial=1))), np.int32)  # neighbours' bins
+
+    def run(self, first: int, count: int, all_r: bool) -> None:
+        """Centres first .. first + count - 1 (whole origins); every r with ``all_r``, else each
+        centre's uncensored r only."""
+        self.kernel(*self.args, self.own, first, count, int(all_r), self.out.ravel(), self.cnt.ravel(),
+                    self.run_.ravel(), self.bins.ravel(), self.n_c, self.bins.shape[1])
+
+
 def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origins: Origins,
                 l_values: np.ndarray, block_of_origin: np.ndarray, n_blocks: int, *, box: str = "clip",
                 region=None, nbins: int = 100, histograms: bool = True, null_expectation: bool = True, chunk_items: int = 4096,
@@ -379,15 +405,9 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     den = np.zeros((n_blocks, nr))
     hist = np.zeros((nr, nl, nbins), np.int64)
     chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
-    # one spare centre per l, so that a centre's rows for successive l do not lie a multiple of
-    # 4 KiB apart (4096 centres x 30 r x 8 bytes), where they would compete for one L1 set
-    out = np.empty((nl, chunk_cap + 1, nr))
-    cnt = np.empty((nl, chunk_cap + 1, nr + 1), np.int32)
-    run = np.empty((chunk_cap, 2, nr))
-    bins = np.empty((chunk_cap, int(origins.counts().max(initial=1))), np.int32)  # a centre's neighbours' bins
-    args = _common_args(tau, ncross, origins, l_half, region)
-    values_kernel, deviations_kernel = _kernels(_shift(box, region))
-    ncross = args[2]  # the contiguous i32 copy _common_args made for the kernels
+    values = _ValuePass(tau, ncross, origins, l_half, own, box, region, chunk_cap)
+    deviations_kernel = _kernels(_shift(box, region))[1]
+    ncross = values.ncross
     tau_bar = np.ascontiguousarray(tau_bar)
     if null_expectation:
         _, tau_var, n_unc = origin_moments(tau, origins)
@@ -396,17 +416,16 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
     block_of_origin = np.asarray(block_of_origin)
     with np.errstate(divide="ignore"):
         inv_n = np.where(np.arange(chunk_cap + 2) > 0, 1.0 / np.arange(chunk_cap + 2), 0.0)  # a box's count n <= M
-    flat = np.ravel  # the kernels take flat views of these C-contiguous arrays
+    flat = np.ravel  # the deviation pass takes flat views of these C-contiguous arrays
     done = 0
     for o0, o1 in _chunks(origins, chunk_cap):
         first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
-        values_kernel(*args, own, first, count, 0, flat(out), flat(cnt), flat(run), flat(bins), chunk_cap + 1,
-                      bins.shape[1])
+        values.run(first, count, all_r=False)
         dev2 = np.empty((o1 - o0, nl, nr))
         null2 = np.empty((o1 - o0, nl, nr))
-        deviations_kernel(flat(out), flat(cnt), ncross, origins.offsets, flat(tau_bar), flat(tau_var), flat(n_unc), o0,
-                          first, flat(dev2), flat(null2), flat(hist), lo, width, int(histograms),
-                          int(null_expectation), inv_n, o1 - o0, nl, chunk_cap + 1, nr, hist.shape[2])
+        deviations_kernel(flat(values.out), flat(values.cnt), ncross, origins.offsets, flat(tau_bar), flat(tau_var),
+                          flat(n_unc), o0, first, flat(dev2), flat(null2), flat(hist), lo, width, int(histograms),
+                          int(null_expectation), inv_n, o1 - o0, nl, values.n_c, nr, hist.shape[2])
         blocks = block_of_origin[o0:o1]
         np.add.at(num, blocks, dev2.transpose(0, 2, 1))  # in origin order: whatever the threads and chunk_items
         np.add.at(null, blocks, null2.transpose(0, 2, 1))
@@ -433,17 +452,11 @@ def coarse_values_all(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_v
     values = np.empty((n, l_half.size, nr))
     if n:
         chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
-        out = np.empty((l_half.size, chunk_cap, nr))
-        cnt = np.empty((l_half.size, chunk_cap, nr + 1), np.int32)
-        run = np.empty((chunk_cap, 2, nr))
-        bins = np.empty((chunk_cap, int(origins.counts().max())), np.int32)
-        args = _common_args(tau, ncross, origins, l_half, region)
-        kernel = _kernels(_shift(box, region))[0]
+        pass_ = _ValuePass(tau, ncross, origins, l_half, own, box, region, chunk_cap)
         for o0, o1 in _chunks(origins, chunk_cap):
             first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
-            kernel(*args, own, first, count, 1, out.ravel(), cnt.ravel(), run.ravel(), bins.ravel(), chunk_cap,
-                   bins.shape[1])
-            values[first:first + count] = out[:, :count].transpose(1, 0, 2)
+            pass_.run(first, count, all_r=True)
+            values[first:first + count] = pass_.out[:, :count].transpose(1, 0, 2)
     if uniq.size != l_values.size or np.any(order != np.arange(l_values.size)):  # back from the sorted, distinct l
         result = np.empty((n, l_values.size, nr))
         result[:, order, :] = values[:, inverse, :]

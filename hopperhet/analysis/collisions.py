@@ -239,9 +239,11 @@ def _quantile_kernel():
                     else:
                         break
                 lo_v = scratch[a + lo]
-                hi_v = lo_v
-                for k in range(lo + 1, m):  # the next order statistic: the least of what is left above
-                    hi_v = ti.select(k == lo + 1, scratch[a + k], ti.min(hi_v, scratch[a + k]))
+                hi_v = inf  # the next order statistic: the least of what is left above (lo_v at the top)
+                for k in range(lo + 1, m):
+                    hi_v = ti.min(hi_v, scratch[a + k])
+                if lo + 1 >= m:
+                    hi_v = lo_v
                 diff = hi_v - lo_v
                 res = lo_v + diff * gamma
                 if gamma >= 0.5:
