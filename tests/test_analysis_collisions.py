@@ -22,13 +22,14 @@ def test_rates_are_collisions_over_the_window_where_the_disk_is_followed():
     positions, origins, rng = _lattice(side=5, f=30)
     collisions = rng.integers(0, 4, (30, 25))
     times = np.cumsum(rng.uniform(0.5, 1.5, 30))
-    rate = collision_rates(collisions, times, origins, 6)
-    for k in range(origins.n_items):
-        f0, i, e = origins.frame[k], origins.disk[k], origins.end[k]
-        if f0 + 6 <= e and f0 + 6 < 30:
-            assert rate[k] == pytest.approx(collisions[f0 + 1:f0 + 7, i].sum() / (times[f0 + 6] - times[f0]), rel=1e-12)
-        else:
-            assert np.isnan(rate[k])
+    for w in (1, 6):  # a frame's count itself; the running sums' difference
+        rate = collision_rates(collisions, times, origins, w)
+        for k in range(origins.n_items):
+            f0, i, e = origins.frame[k], origins.disk[k], origins.end[k]
+            if f0 + w <= e and f0 + w < 30:
+                assert rate[k] == collisions[f0 + 1:f0 + w + 1, i].sum() / (times[f0 + w] - times[f0])
+            else:
+                assert np.isnan(rate[k])
     with pytest.raises(ValueError, match="window"):
         collision_rates(collisions, times, origins, 0)
 
@@ -269,3 +270,39 @@ def test_the_lifetime_beyond_noise_does_not_see_independent_flips():
     assert p_noisy.A[1] < 0.6 * p_clean.A[1] and p_noisy.lifetime < 0.5 * life
     for p in (p_clean, p_noisy):
         assert abs(p.lifetime_beyond_noise - life) < 3 * p.lifetime_beyond_noise_err + 0.05 * life
+
+
+def test_membership_is_the_items_scattered(taichi_runtime):
+    from hopperhet.analysis.collisions import membership
+
+    positions, origins, rng = _lattice(side=6, f=40)
+    on, looked = rng.random(origins.n_items) < 0.3, rng.random(origins.n_items) < 0.7
+    got = membership(on, looked, origins, 36)
+    ref = np.full((origins.n_t0, 36), -1, np.int8)
+    ref[origins.origin[looked], origins.disk[looked]] = on[looked]
+    assert np.array_equal(got, ref)
+
+
+def test_origin_moments_of_the_cross_correlation_are_numpys_to_the_bit(taichi_runtime):
+    """The moments kernel adds in NumPy's order: the same sums as np.where(ok, ., 0).sum(axis=0)."""
+    from hopperhet.analysis.collisions import _moments
+
+    rng = np.random.default_rng(4)
+    offsets = np.array([0, 1, 40, 40, 97, 160], np.int32)
+    x, y = rng.normal(size=(160, 3, 7)), rng.normal(size=(160, 2, 7))
+    x[rng.random(x.shape) < 0.2] = np.nan
+    y[rng.random(y.shape) < 0.2] = np.nan
+    x[:, 2, 3] = np.nan  # a column with nothing known
+    y_of = np.array([0, 1, 1])
+    got = _moments(x, y, y_of, offsets)
+    for f in range(3):
+        for j in range(len(offsets) - 1):
+            a, b = offsets[j], offsets[j + 1]
+            xs, ys = x[a:b, f, :], y[a:b, y_of[f], :]
+            ok = np.isfinite(xs) & np.isfinite(ys)
+            n = ok.sum(axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mx, my = np.where(ok, xs, 0.0).sum(axis=0) / n, np.where(ok, ys, 0.0).sum(axis=0) / n
+            dx, dy = np.where(ok, xs - mx, 0.0), np.where(ok, ys - my, 0.0)
+            ref = np.stack([n, (dx * dy).sum(axis=0), (dx * dx).sum(axis=0), (dy * dy).sum(axis=0)])
+            assert np.array_equal(got[f, j], ref, equal_nan=True)

@@ -224,3 +224,57 @@ def test_origin_statistics_are_the_per_origin_numpy_ones(taichi_runtime):
     finite = np.isfinite(tau - mean[origins.origin])
     dev = (tau - mean[origins.origin])[finite]
     assert deviation_range(tau, mean, origins) == (dev.min(), dev.max())
+
+
+def test_build_origins_gathers_what_numpy_indexing_gives(taichi_runtime):
+    """The gather kernel's items are NumPy's nonzero order (origin-major, disks ascending) with
+    the frames, segment ends and positions read by fancy indexing."""
+    from hopperhet.analysis.origins import build_origins
+
+    rng = np.random.default_rng(5)
+    f, n = 23, 70
+    in_a = rng.random((f, n)) < 0.6
+    in_a[7] = False  # an empty origin
+    end = rng.integers(0, f, (f, n)).astype(np.int32)
+    positions = rng.normal(size=(f, n, 2))
+    t0 = np.array([0, 3, 7, 8, 21], np.int32)
+    got = build_origins(in_a, end, positions, t0)
+    k, disk = np.nonzero(in_a[t0])
+    assert np.array_equal(got.offsets, np.concatenate([[0], np.cumsum(in_a[t0].sum(axis=1))]))
+    assert np.array_equal(got.origin, k) and np.array_equal(got.disk, disk)
+    assert np.array_equal(got.frame, t0[k]) and np.array_equal(got.end, end[t0[k], disk])
+    assert np.array_equal(got.position, positions[t0[k], disk])
+    assert all(a.dtype == np.int32 for a in (got.offsets, got.origin, got.disk, got.frame, got.end))
+
+
+def test_static_map_is_bincounts_to_the_bit(taichi_runtime):
+    """The map's per-cell means are np.bincount's (sums in item order), each sample's cell is
+    np.searchsorted's, and censored samples stay NaN."""
+    from hopperhet.analysis.origins import Origins
+    from hopperhet.analysis.static import static_map
+
+    rng = np.random.default_rng(8)
+    n, nr, region, cell = 3000, 4, (0.0, 9.5, -2.0, 5.0), 2.0
+    pos = np.column_stack([rng.uniform(0.0, 9.5, n), rng.uniform(-2.0, 5.0, n)])
+    pos[:5] = [[0.0, -2.0], [9.5, 5.0], [2.0, 0.0], [8.0, 4.0], [9.5, -2.0]]  # on edges and corners
+    origins = Origins(t0_frames=np.zeros(1, np.int32), offsets=np.array([0, n], np.int32), frame=np.zeros(n, np.int32),
+                      origin=np.zeros(n, np.int32), disk=np.arange(n, dtype=np.int32), end=np.zeros(n, np.int32),
+                      position=pos)
+    tau = rng.exponential(2.0, (n, nr))
+    tau[rng.random(tau.shape) < 0.25] = np.nan
+    smap = static_map(tau, origins, region, cell)
+    nx, ny = len(smap.x_edges) - 1, len(smap.y_edges) - 1
+    ix = np.clip(np.searchsorted(smap.x_edges, pos[:, 0], side="right") - 1, 0, nx - 1)
+    iy = np.clip(np.searchsorted(smap.y_edges, pos[:, 1], side="right") - 1, 0, ny - 1)
+    flat = iy * nx + ix
+    for q in range(nr):
+        ok = np.isfinite(tau[:, q])
+        sums = np.bincount(flat[ok], weights=tau[ok, q], minlength=nx * ny)
+        counts = np.bincount(flat[ok], minlength=nx * ny)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ref = np.where(counts > 0, sums / counts, np.nan)
+        assert np.array_equal(smap.values[..., q].ravel(), ref, equal_nan=True)
+        assert np.array_equal(smap.per_item[ok, q], ref[flat[ok]]) and np.isnan(smap.per_item[~ok, q]).all()
+        resid = tau[ok, q] - ref[flat[ok]]
+        assert smap.explained[q] == 1.0 - float(np.var(resid)) / float(np.var(tau[ok, q]))
+    assert np.isnan(static_map(tau, origins, region, cell, explained=False).explained).all()

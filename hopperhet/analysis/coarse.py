@@ -449,19 +449,19 @@ def coarse_values_all(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_v
     uniq, inverse = np.unique(l_values[order], return_inverse=True)
     l_half, own = _l_half(uniq)
     nr, n = tau.shape[1], origins.n_items
-    values = np.empty((n, l_half.size, nr))
+    values = np.empty((n, nr, l_half.size))
     if n:
         chunk_cap = max(int(chunk_items), int(origins.counts().max(initial=0)))
         pass_ = _ValuePass(tau, ncross, origins, l_half, own, box, region, chunk_cap)
         for o0, o1 in _chunks(origins, chunk_cap):
             first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
             pass_.run(first, count, all_r=True)
-            values[first:first + count] = pass_.out[:, :count].transpose(1, 0, 2)
+            values[first:first + count] = pass_.out[:, :count].transpose(1, 2, 0)
     if uniq.size != l_values.size or np.any(order != np.arange(l_values.size)):  # back from the sorted, distinct l
-        result = np.empty((n, l_values.size, nr))
-        result[:, order, :] = values[:, inverse, :]
+        result = np.empty((n, nr, l_values.size))
+        result[:, :, order] = values[:, :, inverse]
         values = result
-    return values.transpose(0, 2, 1).copy()
+    return values
 
 
 def coarse_values(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_values: np.ndarray,

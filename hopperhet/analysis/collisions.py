@@ -68,23 +68,45 @@ from .null import shuffled_tau, subset_origins
 from .origins import Origins
 
 
+@functools.cache
+def _rate_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def rates(total: nd(dtype=ti.i64, ndim=2), times: nd(dtype=ti.f64, ndim=1), frame: nd(dtype=ti.i32, ndim=1),
+              disk: nd(dtype=ti.i32, ndim=1), end: nd(dtype=ti.i32, ndim=1), window: ti.i32, running: ti.i32,
+              rate: nd(dtype=ti.f64, ndim=1)):
+        for k in range(frame.shape[0]):  # one item per work item
+            f0 = frame[k]
+            f1 = f0 + window
+            r = ti.cast(ti.math.nan, ti.f64)
+            if f1 <= end[k] and f1 < times.shape[0]:
+                i = disk[k]
+                count = total[f1, i]
+                if running != 0:  # running sums: the window's count is their difference
+                    count = count - total[f0, i]
+                r = ti.cast(count, ti.f64) / (times[f1] - times[f0])
+            rate[k] = r
+
+    return rates
+
+
 def collision_rates(collisions: np.ndarray, times: np.ndarray, origins: Origins, window: int) -> np.ndarray:
     """rate [n_items] (NaN where censored) over ``window`` frames after each item's origin
-    (module docstring); ``collisions`` [F, N] per-frame counts (Trajectory.collisions)."""
+    (module docstring); ``collisions`` [F, N] per-frame counts (Trajectory.collisions).  A
+    Taichi kernel, one item per work item, reads the window's count: one frame's count itself
+    for a window of one, else the difference of the running sums (integers: exact)."""
     if not (isinstance(window, (int, np.integer)) and window >= 1):
         raise ValueError(f"window = {window!r}: expected a number of frames >= 1")
-    collisions = np.asarray(collisions)
-    f0, disk = origins.frame.astype(np.int64), origins.disk.astype(np.int64)
-    f1 = f0 + int(window)
-    known = (f1 <= origins.end) & (f1 < len(times))
-    rate = np.full(origins.n_items, np.nan)
-    k = np.nonzero(known)[0]
-    if window == 1:  # one frame's count itself (the running sums' difference, without them)
-        counts = collisions[f1[k], disk[k]].astype(np.int64)
-    else:
-        total = np.cumsum(collisions.astype(np.int64), axis=0)
-        counts = total[f1[k], disk[k]] - total[f0[k], disk[k]]
-    rate[k] = counts / (times[f1[k]] - times[f0[k]])
+    counts = np.ascontiguousarray(collisions, dtype=np.int64)
+    if window > 1:
+        counts = np.cumsum(counts, axis=0)
+    rate = np.empty(origins.n_items)
+    if origins.n_items:
+        i32 = functools.partial(np.ascontiguousarray, dtype=np.int32)
+        _rate_kernel()(counts, np.ascontiguousarray(times, dtype=np.float64), i32(origins.frame), i32(origins.disk),
+                       i32(origins.end), int(window), int(window > 1), rate)
     return rate
 
 
@@ -108,16 +130,70 @@ class CrossCorrelation:
         return self.null.std(axis=0, ddof=1) if len(self.null) > 1 else np.full(self.C.shape, np.nan)
 
 
-def _moments(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """[4, nl]: (n, sum dx dy, sum dx^2, sum dy^2) of one origin's centres about its means."""
-    ok = np.isfinite(x) & np.isfinite(y)
-    n = ok.sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mx = np.where(ok, x, 0.0).sum(axis=0) / n
-        my = np.where(ok, y, 0.0).sum(axis=0) / n
-    dx = np.where(ok, x - mx, 0.0)
-    dy = np.where(ok, y - my, 0.0)
-    return np.stack([n, (dx * dy).sum(axis=0), (dx * dx).sum(axis=0), (dy * dy).sum(axis=0)])
+@functools.cache
+def _moments_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def moments(x: nd(dtype=ti.f64, ndim=3), y: nd(dtype=ti.f64, ndim=3), y_of: nd(dtype=ti.i32, ndim=1),
+                offsets: nd(dtype=ti.i32, ndim=1), out: nd(dtype=ti.f64, ndim=4)):
+        inf = ti.cast(ti.math.inf, ti.f64)
+        for f, j, q in ti.ndrange(x.shape[1], offsets.shape[0] - 1, x.shape[2]):  # one (field, origin, l)
+            g = y_of[f]
+            a = offsets[j]
+            b = offsets[j + 1]
+            # NumPy's sums over the origin's centres, operation for operation: from the first
+            # centre's term, the terms of centres without both values known being 0.0
+            n = 0
+            sx = 0.0
+            sy = 0.0
+            for c in range(a, b):
+                ok = ti.abs(x[c, f, q]) < inf and ti.abs(y[c, g, q]) < inf
+                vx = ti.select(ok, x[c, f, q], 0.0)
+                vy = ti.select(ok, y[c, g, q], 0.0)
+                n += ti.select(ok, 1, 0)
+                if c == a:
+                    sx = vx
+                    sy = vy
+                else:
+                    sx = sx + vx
+                    sy = sy + vy
+            mx = sx / ti.cast(n, ti.f64)
+            my = sy / ti.cast(n, ti.f64)
+            sxy = 0.0
+            sxx = 0.0
+            syy = 0.0
+            for c in range(a, b):
+                ok = ti.abs(x[c, f, q]) < inf and ti.abs(y[c, g, q]) < inf
+                dx = ti.select(ok, x[c, f, q] - mx, 0.0)
+                dy = ti.select(ok, y[c, g, q] - my, 0.0)
+                if c == a:
+                    sxy = dx * dy
+                    sxx = dx * dx
+                    syy = dy * dy
+                else:
+                    sxy = sxy + dx * dy
+                    sxx = sxx + dx * dx
+                    syy = syy + dy * dy
+            out[f, j, 0, q] = ti.cast(n, ti.f64)
+            out[f, j, 1, q] = sxy
+            out[f, j, 2, q] = sxx
+            out[f, j, 3, q] = syy
+
+    return moments
+
+
+def _moments(x: np.ndarray, y: np.ndarray, y_of: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """[n_fields, n_origins, 4, nl]: (n, sum dx dy, sum dx^2, sum dy^2) over each origin's
+    centres (items ``offsets[j]:offsets[j + 1]`` of ``x`` [n_items, n_fields, nl]) where both
+    x and its partner ``y[:, y_of[field], :]`` are finite, about the origin's means over
+    those (a Taichi kernel, one (field, origin, l) per work item, adding in NumPy's order)."""
+    out = np.zeros((x.shape[1], len(offsets) - 1, 4, x.shape[2]))
+    if out.size and x.shape[0]:
+        _moments_kernel()(np.ascontiguousarray(x), np.ascontiguousarray(y), np.ascontiguousarray(y_of, dtype=np.int32),
+                          np.ascontiguousarray(offsets, dtype=np.int32), out)
+    return out
 
 
 def _corr(m: np.ndarray) -> np.ndarray:
@@ -167,14 +243,11 @@ def cross_correlations(pairs, origins: Origins, l_values: np.ndarray, *, box: st
 
     x_all = box_means([x for group in xs for x in group])
     y_all = box_means(ys)
+    n_x = len(xs[0])  # the same for every pair: the rate and its null_samples shuffles
+    per_all = _moments(x_all, y_all, np.repeat(np.arange(len(pairs)), n_x), sub.offsets)
     results = []
     for p in range(len(pairs)):
-        n_x = len(xs[p])
-        per = np.zeros((n_x, len(picked), 4, l_values.size))
-        for j in range(len(picked)):
-            a, b = int(sub.offsets[j]), int(sub.offsets[j + 1])
-            for k in range(n_x):
-                per[k, j] = _moments(x_all[a:b, p * n_x + k, :], y_all[a:b, p, :])
+        per = per_all[p * n_x:(p + 1) * n_x]
         total = per.sum(axis=1)
         C = _corr(total[0])
         blocks = np.array_split(np.arange(len(picked)), max(min(n_blocks, len(picked)), 1))
@@ -361,12 +434,29 @@ class ChainPersistence:
     lifetime_beyond_noise_err: float = math.nan
 
 
+@functools.cache
+def _membership_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def scatter(on: nd(dtype=ti.i8, ndim=1), looked: nd(dtype=ti.i8, ndim=1), origin: nd(dtype=ti.i32, ndim=1),
+                disk: nd(dtype=ti.i32, ndim=1), out: nd(dtype=ti.i8, ndim=2)):
+        for k in range(on.shape[0]):  # one item per work item; each (origin, disk) is one item's alone
+            if looked[k] != 0:
+                out[origin[k], disk[k]] = ti.cast(ti.select(on[k] != 0, 1, 0), ti.i8)
+
+    return scatter
+
+
 def membership(on: np.ndarray, looked: np.ndarray, origins: Origins, n_disks: int) -> np.ndarray:
     """[n_t0, n_disks] int8 from :func:`on_chains`'s items: 1 on a chain, 0 looked at and not
     on one, -1 not looked at (not in A, censored, or its origin skipped)."""
     out = np.full((origins.n_t0, int(n_disks)), -1, np.int8)
-    k = np.nonzero(looked)[0]
-    out[origins.origin[k], origins.disk[k]] = on[k].astype(np.int8)
+    if origins.n_items:
+        _membership_kernel()(np.ascontiguousarray(on, dtype=np.int8), np.ascontiguousarray(looked, dtype=np.int8),
+                             np.ascontiguousarray(origins.origin, dtype=np.int32),
+                             np.ascontiguousarray(origins.disk, dtype=np.int32), out)
     return out
 
 
@@ -388,36 +478,54 @@ def _first_below(lag_time: np.ndarray, a: np.ndarray, level: float) -> float:
 
 
 @functools.cache
-def _lag_kernel():
+def _lag_kernels():
     ti = ensure_taichi()
     nd = ti.types.ndarray
 
     @ti.kernel
-    def lag_sums(member: nd(dtype=ti.i8, ndim=2), starts: nd(dtype=ti.i64, ndim=1), block: nd(dtype=ti.i32, ndim=1),
-                 n_lags: ti.i32, out: nd(dtype=ti.i64, ndim=3)):
+    def pack(member: nd(dtype=ti.i8, ndim=2), known: nd(dtype=ti.u64, ndim=2), on: nd(dtype=ti.u64, ndim=2)):
         n_disks = member.shape[1]
+        for r, w in ti.ndrange(member.shape[0], known.shape[1]):  # one 64-disk word of a row per work item
+            kw = ti.cast(0, ti.u64)
+            ow = ti.cast(0, ti.u64)
+            for b in range(64):
+                i = w * 64 + b
+                if i < n_disks:
+                    m = member[r, i]
+                    bit = ti.cast(1, ti.u64) << ti.cast(b, ti.u64)
+                    if m >= 0:
+                        kw |= bit
+                    if m > 0:
+                        ow |= bit
+            known[r, w] = kw
+            on[r, w] = ow
+
+    @ti.kernel
+    def lag_sums(known: nd(dtype=ti.u64, ndim=2), on: nd(dtype=ti.u64, ndim=2), starts: nd(dtype=ti.i64, ndim=1),
+                 block: nd(dtype=ti.i32, ndim=1), n_lags: ti.i32, out: nd(dtype=ti.i64, ndim=3)):
         for k, j in ti.ndrange(n_lags, starts.shape[0]):  # one (lag, start) per work item
             s = starts[j]
             n = ti.cast(0, ti.i64)
             sx = ti.cast(0, ti.i64)
             sy = ti.cast(0, ti.i64)
             sxy = ti.cast(0, ti.i64)
-            for i in range(n_disks):
-                x = ti.cast(member[s, i], ti.i32)
-                y = ti.cast(member[s + k, i], ti.i32)
-                ok = (x >= 0) & (y >= 0)
-                n += ti.select(ok, 1, 0)
-                sx += ti.select(ok, x, 0)
-                sy += ti.select(ok, y, 0)
-                sxy += ti.select(ok, x * y, 0)
-            b = block[j]
+            for w in range(known.shape[1]):
+                a = known[s, w]  # known at s; x = on at s lies within it
+                b = known[s + k, w]
+                x = on[s, w]
+                y = on[s + k, w]
+                n += ti.cast(ti.math.popcnt(a & b), ti.i64)
+                sx += ti.cast(ti.math.popcnt(x & b), ti.i64)
+                sy += ti.cast(ti.math.popcnt(a & y), ti.i64)
+                sxy += ti.cast(ti.math.popcnt(x & y), ti.i64)
+            blk = block[j]
             # integer sums: exact, so the atomics' order does not matter
-            ti.atomic_add(out[b, k, 0], n)
-            ti.atomic_add(out[b, k, 1], sx)
-            ti.atomic_add(out[b, k, 2], sy)
-            ti.atomic_add(out[b, k, 3], sxy)
+            ti.atomic_add(out[blk, k, 0], n)
+            ti.atomic_add(out[blk, k, 1], sx)
+            ti.atomic_add(out[blk, k, 2], sy)
+            ti.atomic_add(out[blk, k, 3], sxy)
 
-    return lag_sums
+    return pack, lag_sums
 
 
 def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, max_lag: int, *,
@@ -426,7 +534,9 @@ def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, ma
     lag k at ``lag_time[k]``): for each lag k <= max_lag the Pearson correlation of
     (member[s, i], member[s + k, i]) over the start rows ``starts`` and the disks known at
     both; jackknife over blocks of consecutive starts.  The sums (n, sum x, sum y, sum xy) per
-    block of starts and lag come from a Taichi kernel, one (lag, start) per work item."""
+    block of starts and lag come from a Taichi kernel, one (lag, start) per work item, that
+    counts bits: each row packed into 64-disk words of "known" and "on" (x = 1 lies within
+    known), n = |K_s & K_s+k|, sum x = |O_s & K_s+k|, sum y = |K_s & O_s+k|, sum xy = |O_s & O_s+k|."""
     max_lag = int(min(max_lag, member.shape[0] - 1 - int(np.min(starts, initial=0))))
     starts = np.asarray(starts, dtype=np.int64)
     starts = starts[starts + max_lag < member.shape[0]]
@@ -436,8 +546,11 @@ def persistence(member: np.ndarray, lag_time: np.ndarray, starts: np.ndarray, ma
         block[rows] = b
     block_sums = np.zeros((len(blocks), max_lag + 1, 4), np.int64)
     if len(starts) and member.shape[1]:
-        _lag_kernel()(np.ascontiguousarray(member, dtype=np.int8), np.ascontiguousarray(starts), block, max_lag + 1,
-                      block_sums)
+        pack, lag_sums = _lag_kernels()
+        words = (member.shape[1] + 63) // 64
+        known, on = np.empty((member.shape[0], words), np.uint64), np.empty((member.shape[0], words), np.uint64)
+        pack(np.ascontiguousarray(member, dtype=np.int8), known, on)
+        lag_sums(known, on, np.ascontiguousarray(starts), block, max_lag + 1, block_sums)
     block_sums = block_sums.astype(np.float64)  # exact: counts far below 2^53
     total = block_sums.sum(axis=0)
     a = _pearson(total)

@@ -5,11 +5,12 @@ compactly, grouped by origin (CSR layout): items ``offsets[k]:offsets[k+1]`` bel
 k-th origin, in increasing disk index.  ``end`` is the last frame up to which the disk is
 followed from t0 (see :func:`hopperhet.analysis.flow.segment_ends`).
 """
-from __future__ import annotations
-
+import functools
 from dataclasses import dataclass
 
 import numpy as np
+
+from ._taichi import ensure_taichi
 
 
 @dataclass(frozen=True)
@@ -50,23 +51,46 @@ def origin_frames(n_frames: int, stride: int) -> np.ndarray:
     return np.arange(0, n_frames - 1, stride, dtype=np.int32)
 
 
+@functools.cache
+def _gather_kernel():
+    ti = ensure_taichi()
+    nd = ti.types.ndarray
+
+    @ti.kernel
+    def gather(sel: nd(dtype=ti.i8, ndim=2), t0_frames: nd(dtype=ti.i32, ndim=1), offsets: nd(dtype=ti.i64, ndim=1),
+               segment_end: nd(dtype=ti.i32, ndim=2), positions: nd(dtype=ti.f64, ndim=3),
+               frame: nd(dtype=ti.i32, ndim=1), origin: nd(dtype=ti.i32, ndim=1), disk: nd(dtype=ti.i32, ndim=1),
+               end: nd(dtype=ti.i32, ndim=1), position: nd(dtype=ti.f64, ndim=2)):
+        for o in range(t0_frames.shape[0]):  # one origin per work item, writing its own CSR slots
+            f = t0_frames[o]
+            k = offsets[o]
+            for i in range(sel.shape[1]):
+                if sel[o, i] != 0:
+                    frame[k] = f
+                    origin[k] = o
+                    disk[k] = i
+                    end[k] = segment_end[f, i]
+                    position[k, 0] = positions[f, i, 0]
+                    position[k, 1] = positions[f, i, 1]
+                    k += 1
+
+    return gather
+
+
 def build_origins(in_a: np.ndarray, segment_end: np.ndarray, positions: np.ndarray, t0_frames: np.ndarray) -> Origins:
-    """Collect the items: disks with ``in_a[t0, i]`` (present in A) at each t0 of ``t0_frames``."""
+    """Collect the items: disks with ``in_a[t0, i]`` (present in A) at each t0 of ``t0_frames``
+    (a Taichi kernel, one origin per work item, copies each origin's disks into its slots)."""
     t0_frames = np.asarray(t0_frames, dtype=np.int32)
-    sel = in_a[t0_frames]  # [n_t0, N]
-    k_idx, disk = np.nonzero(sel)  # row-major: grouped by origin, disks ascending
-    counts = sel.sum(axis=1)
+    sel = np.ascontiguousarray(in_a[t0_frames], dtype=np.int8)  # [n_t0, N]
     offsets = np.zeros(len(t0_frames) + 1, np.int64)
-    np.cumsum(counts, out=offsets[1:])
+    np.cumsum(sel.sum(axis=1, dtype=np.int64), out=offsets[1:])
     if offsets[-1] >= 2**31:
         raise ValueError(f"{offsets[-1]} (t0, disk) samples exceed the 2^31 limit of the kernels; raise the stride")
-    frame = t0_frames[k_idx]
-    return Origins(
-        t0_frames=t0_frames,
-        offsets=offsets.astype(np.int32),
-        frame=np.ascontiguousarray(frame, dtype=np.int32),
-        origin=np.ascontiguousarray(k_idx, dtype=np.int32),
-        disk=np.ascontiguousarray(disk, dtype=np.int32),
-        end=np.ascontiguousarray(segment_end[frame, disk], dtype=np.int32),
-        position=np.ascontiguousarray(positions[frame, disk], dtype=np.float64),
-    )
+    n = int(offsets[-1])
+    frame, origin, disk, end = (np.empty(n, np.int32) for _ in range(4))
+    position = np.empty((n, 2), np.float64)
+    if n:
+        _gather_kernel()(sel, t0_frames, offsets, np.ascontiguousarray(segment_end, dtype=np.int32),
+                         np.ascontiguousarray(positions, dtype=np.float64), frame, origin, disk, end, position)
+    return Origins(t0_frames=t0_frames, offsets=offsets.astype(np.int32), frame=frame, origin=origin, disk=disk,
+                   end=end, position=position)

@@ -458,7 +458,8 @@ def _collision_correlation(traj: Trajectory, prep: Prepared, settings: AnalysisS
     # the correlation, and the same with each field's time-averaged map (static.py, static_cell)
     # removed: a static gradient across the channel correlates the two fields without any dynamics
     fields = np.column_stack([rate, tau_c])
-    bare = fields - static.static_map(fields, prep.origins, prep.region, settings.static_cell).per_item
+    smap = static.static_map(fields, prep.origins, prep.region, settings.static_cell, explained=False)
+    bare = fields - smap.per_item
     cc, cs = collisions_mod.cross_correlations([(rate, tau_c), (bare[:, 0], bare[:, 1])], prep.origins, l_values,
                                                box=settings.box, region=prep.region,
                                                origin_stride=settings.null_origin_stride,
@@ -507,7 +508,8 @@ def _chain_persistence(traj: Trajectory, prep: Prepared, settings: AnalysisSetti
     frames = np.arange(traj.n_frames - 1)
     items = build_origins(in_a, flow.segment_ends(prep.followed), traj.positions, frames)
     rate = collisions_mod.collision_rates(traj.collisions, traj.times, items, 1)
-    bare = rate - static.static_map(rate[:, None], items, prep.region, settings.static_cell).per_item[:, 0]
+    smap = static.static_map(rate[:, None], items, prep.region, settings.static_cell, explained=False)
+    bare = rate - smap.per_item[:, 0]
     radius = 0.5 * (np.ones(items.n_items) if traj.diameters is None else traj.diameters[items.disk])
     max_lag = int(min(max(20, 4 * window), (traj.n_frames - 1) // 4))
     starts = np.arange(0, max(len(frames) - max_lag, 1), settings.stride)
