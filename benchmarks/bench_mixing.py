@@ -17,10 +17,10 @@ distance in space between disks that are neighbours in memory (places k and k + 
 diameter in cell order, a third of the box when mixed).  The summary compares the event rate
 (events per wall second, the sort's own cost included) over the first and the last 20 time
 units after t = 10 (the fill settles before), and the fraction of disks re-inserted at least
-once.  The two modes run the same trajectory only until the first exact tie between two event
-times, which the calendar breaks by place (the sort changes places): in the N = 1e4 hopper the
-popped-event counts differed by 1-2 from t = 8.5 and the trajectories from t = 13
-(``results/mixing_partial.json``), so later rates at equal t compare like states, not the same one.  Results go to ``benchmarks/results/mixing.json``
+once.  The two modes run the same trajectory: exact time ties are broken by identity, not by
+place (``EventEngine.rank``), so the rows' event counts must agree at every t.  (Before ties went
+by identity, the popped-event counts differed by 1-2 from t = 8.5 and the trajectories from
+t = 13: ``results/mixing_partial.json``.)  Results go to ``benchmarks/results/mixing.json``
 with the machine and versions; each child also streams its rows to :func:`rows_path` as it
 goes, so a run cut short keeps what it measured.
 """

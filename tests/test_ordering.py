@@ -83,6 +83,34 @@ def test_a_sorted_box_runs_the_unsorted_trajectory_by_identity(taichi_runtime):
     assert np.array_equal(state["pos"], a[-1]["pos"])  # the restart state is by identity too
 
 
+def test_exact_time_ties_go_by_identity_so_a_sorted_box_keeps_the_trajectory(taichi_runtime):
+    """A lattice at rest falls onto the floor: whole rows hit it, and each other, at exactly the
+    same times.  The calendar and the pair scan break such ties by identity, not by place, so
+    the sorted run is still bitwise the unsorted one (breaking them by place, the two parted
+    in the sixth frame)."""
+    frames = {}
+    for mode in ("never", "always"):
+        sim = Simulation(_box(mode))
+        sim.start()
+        state = sim.engine.get_state()
+        state["pos"] = np.round(state["pos"] * 4.0) / 4.0  # on a grid of spacing 1/4: mirror-exact
+        state["vel"] = np.zeros_like(state["vel"])
+        sim.engine.set_state(state)
+        out = []
+        for k in range(1, 9):
+            sim.advance(k)
+            out.append(sim.frame())
+            sim.prepare(k)
+        frames[mode] = out
+        if mode == "always":
+            assert not np.array_equal(sim.engine.ident, np.arange(400))
+        del sim  # the next simulation re-binds its engine
+    assert frames["never"][-1]["counts"][ev.WALL] > 1_000_000  # the rows' ties, many times over
+    for k, (fa, fb) in enumerate(zip(frames["always"], frames["never"])):
+        for key in ("pos", "vel", "present", "collisions", "counts"):
+            assert np.array_equal(fa[key], fb[key]), (k, key)
+
+
 def test_the_queue_follows_its_disks_through_a_sort(taichi_runtime):
     """A state with absent, queued disks, set sorted and unsorted: the same disks re-inserted
     or still queued, at the same places by identity."""

@@ -58,8 +58,9 @@
 #endif
 /* SELECTS=1 (default): engine.py as of commit cbb5e0c, which took the coin-toss branches out of
  * the hot path: ``settle`` with selects, the pair scan with one rarely passed test
- * ``(j != i) & (C < -2 b best)`` (for b >= 0 it passes only on a receding round-off overlap,
- * whose contact time is inf), the x cell exit with selects.  SELECTS=0: engine.py as of dd79a96,
+ * ``(j != i) & (C <= -2 b best)`` (for b >= 0 it passes only on a receding round-off overlap,
+ * whose contact time is inf), the x cell exit with selects; and the pair scan's exact ties to the
+ * partner of lower identity, as the engine breaks them since the disks can be sorted.  SELECTS=0: engine.py as of dd79a96,
  * the same events bit for bit through nested branches (j != i, then b < 0, then the pruning
  * test; settle and the x exit branch).  Both are timed by the benchmark. */
 #ifndef SELECTS
@@ -322,14 +323,17 @@ static void predict(int i, double t) {
                             /* an approaching pair (b < 0) collides no sooner than C / (-2b)
                              * (C = |dr|^2 - sigma^2): skip those that cannot win */
 #if SELECTS
-                            if ((j != i) & (drr - sigma * sigma < -2.0 * b * best)) {
+                            /* <=: a partner that can only tie the best is still looked at, for the tie rule */
+                            if ((j != i) & (drr - sigma * sigma <= -2.0 * b * best)) {
 #else
                             if (b < 0.0 && drr - sigma * sigma < -2.0 * b * best) { /* nested ifs */
 #endif
                                 /* prediction.py: pair_contact_time */
                                 double tp = quadratic_first_root(dv[0] * dv[0] + dv[1] * dv[1], 2.0 * b,
                                                                  drr - sigma * sigma);
-                                if (tp < best) { best = tp; kind = EV_PAIR; partner = j; pcount = ncoll[j]; }
+                                /* an exact tie between partners: the lower identity (the place: no sort here) */
+                                int better = (tp < best) | ((tp == best) & (kind == EV_PAIR) & (j < partner));
+                                if (better) { best = tp; kind = EV_PAIR; partner = j; pcount = ncoll[j]; }
                             }
                         }
                     }

@@ -2,7 +2,9 @@
 
 tree[P + i] = i and tree_t[P + i] = ev_time[i] are the leaves (P: the disk capacity, a power of two >= N;
 leaves past N hold -1 at +inf); node k holds the earlier of its children, ties going to the
-lower disk index, so tree[1] is the disk whose event comes next.  Invariant: every node is
+disk of lower identity (``rank``, the files' index: the place itself until the engine sorts the
+disks, so the order in memory never decides between simultaneous events), so tree[1] is the
+disk whose event comes next.  Invariant: every node is
 the winner of its two children (restored along one path by ``tree_update`` after a disk's
 prediction changes, or by ``tree_update_winner`` for the disk just popped; rebuilt bottom-up by
 ``settle`` at each synchronisation).
@@ -16,14 +18,26 @@ def build(e) -> SimpleNamespace:
     """settle(k), tree_update(i) and tree_update_winner(i) over engine ``e``'s tree."""
     P = e.P
     LEVELS = P.bit_length() - 1  # P = 2**LEVELS leaves below the root
-    tree, tree_t, ev_time = e.tree, e.tree_t, e.ev_time
+    tree, tree_t, ev_time, rank = e.tree, e.tree_t, e.ev_time, e.rank
+
+    @ti.func
+    def lower(a, b):
+        """Disk a before disk b at equal times: the lower identity.  A branch taken only at a
+        tie (rare, and then predictable), so the ranks stay off the path of every other step."""
+        first = a < b
+        if a >= 0 and b >= 0:
+            first = rank[a] < rank[b]
+        return first
 
     @ti.func
     def winner(a, ta, b, tb):
-        """(disk, time) of the earlier of children a (left) and b (right): ties to the lower disk
-        index, an empty leaf (-1) never wins."""
+        """(disk, time) of the earlier of children a (left) and b (right): ties to the lower
+        identity, an empty leaf (-1) never wins."""
         # selects, not a branch: which child wins is a coin toss the branch predictor loses
-        take_b = (b >= 0) & ((a < 0) | (tb < ta) | ((tb == ta) & (b < a)))
+        b_first = False
+        if tb == ta:
+            b_first = lower(b, a)
+        take_b = (b >= 0) & ((a < 0) | (tb < ta) | b_first)
         return ti.select(take_b, b, a), ti.select(take_b, tb, ta)
 
     @ti.func
@@ -41,9 +55,14 @@ def build(e) -> SimpleNamespace:
         s = k ^ 1
         sw = tree[s]
         st = tree_t[s]
+        sib_first = False  # at a tie: the sibling's disk before k's
+        own_first = False
+        if st == tw:
+            sib_first = lower(sw, w)
+            own_first = lower(w, sw)
         # the winner's rule with k as the left child (the sibling is b) and as the right one (k is b)
-        sib_if_left = (sw >= 0) & ((w < 0) | (st < tw) | ((st == tw) & (sw < w)))
-        own_if_right = (w >= 0) & ((sw < 0) | (tw < st) | ((tw == st) & (w < sw)))
+        sib_if_left = (sw >= 0) & ((w < 0) | (st < tw) | sib_first)
+        own_if_right = (w >= 0) & ((sw < 0) | (tw < st) | own_first)
         take_sib = ti.select((k & 1) == 0, sib_if_left, own_if_right == 0)
         return k >> 1, ti.select(take_sib, sw, w), tree_t[ti.select(take_sib, s, k)]
 

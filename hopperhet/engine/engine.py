@@ -296,6 +296,7 @@ class EventEngine:
         self._set_spec(spec)
         self._compile_key = self.compile_key(spec)
         self._allocate()
+        self._put_rank()
         self._load_constants()
         self._build_kernels()
 
@@ -352,6 +353,10 @@ class EventEngine:
         self.cell_list = ti.field(i32, (self.STRIDE * self.ROWS, self.SLOTS))
         self.disk_cell = ti.field(i32, n)
         self.disk_slot = ti.field(i32, n)
+        # the identity of the disk at each place (places past n: their own number), the key that
+        # breaks exact time ties in the calendar and the pair scan, so that the order in memory
+        # cannot change which of two simultaneous events comes first
+        self.rank = ti.field(i32, n)
         nw, nc = max(1, self.features.n_walls), max(1, self.features.n_corners)
         self.wall_p = ti.Vector.field(2, f64, nw)
         self.wall_n = ti.Vector.field(2, f64, nw)
@@ -457,6 +462,7 @@ class EventEngine:
         self.coll_since.fill(0)
         self.reins_since.fill(0)
         self.status.fill(0)
+        self._put_rank()
         self.prepare(float(s["t"]), surface=surface)
 
     def get_state(self) -> dict:
@@ -509,6 +515,13 @@ class EventEngine:
         q[:n] = place[q[:n]]
         self.queue.from_numpy(q)
         self.ident = self.ident[order]
+        self._put_rank()
+
+    def _put_rank(self) -> None:
+        """Upload ``rank``: the identity at each of the n places, the place itself beyond."""
+        rank = np.arange(self.P, dtype=np.int32)
+        rank[: self.n] = self.ident
+        self.rank.from_numpy(rank)
 
     def _place(self, disks) -> np.ndarray:
         """The places of the disks named by identity."""

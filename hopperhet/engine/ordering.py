@@ -15,8 +15,8 @@ import numpy as np
 #: The choices of ``EngineSpec.sort_disks`` (``run.sort_disks``), and the disk count above
 #: which ``auto`` sorts: a disk's state is about 100 bytes, so from some thousands of disks it
 #: outgrows a core's L2 cache and the order in memory shows in the cost per event
-#: (benchmarks/bench_order.py).  Below it a sort would buy a few per cent and change the
-#: existing trajectories in their last bits (time ties, the order of the cell scans).
+#: (benchmarks/bench_order.py).  Below it a sort buys a few per cent at most.  It changes no
+#: trajectory: exact time ties are broken by identity (``EventEngine.rank``), not by place.
 SORT_CHOICES = ("auto", "always", "never")
 SORT_MIN_N = 8192
 

@@ -4,7 +4,8 @@ predict: the earliest contact with any disk of the 3 x 3 cell block (gravity can
 relative motion, so the contact is the smaller root of |dr + dv t|^2 = (R_i + R_j)^2:
 :func:`~hopperhet.engine.prediction.pair_contact_time`), pruned by the best time so far;
 along a periodic direction the block wraps and dr is taken to the partner's image
-(:mod:`..boundary`).
+(:mod:`..boundary`).  Two partners at exactly the same time: the one of lower identity (``rank``),
+so that the order of the cell lists (the disks' places) never decides.
 apply: both disks advanced to the contact, their velocities from
 :func:`~hopperhet.engine.collision.pair_velocities` (normal restitution, Coulomb friction).
 
@@ -31,7 +32,7 @@ def build(e, core) -> SimpleNamespace:
     bnd = core.bnd
     pos, vel, radius, mass, par, dims = e.pos, e.vel, e.radius, e.mass, e.par, e.dims
     ncoll, coll_since, ev_pcount = e.ncoll, e.coll_since, e.ev_pcount
-    cell_count, cell_list = e.cell_count, e.cell_list
+    cell_count, cell_list, rank = e.cell_count, e.cell_list, e.rank
     counts, dissipated, max_overlap = e.counts, e.dissipated, e.max_overlap
     position_at, velocity_at, advance, kinetic = core.position_at, core.velocity_at, core.advance, core.kinetic
     vec2 = ti.types.vector(2, ti.f64)
@@ -50,9 +51,14 @@ def build(e, core) -> SimpleNamespace:
             # rarely taken, instead of a 50:50 one on b < 0: for b >= 0 the test
             # fails unless C <= 0 (a receding round-off overlap), and then
             # pair_contact_time is inf, so the same events win
-            if (j != i) & (dr.dot(dr) - sigma * sigma < -2.0 * b * cand.time):
+            # (<=: a pair that can only tie the best so far is still looked at, for the tie rule)
+            if (j != i) & (dr.dot(dr) - sigma * sigma <= -2.0 * b * cand.time):
                 tp = pair_contact_time(dr, dv, sigma)
-                if tp < cand.time:
+                better = tp < cand.time
+                if tp == cand.time and cand.kind == ev.PAIR:
+                    # an exact tie between partners: the lower identity, whatever the scan order
+                    better = rank[j] < rank[cand.partner]
+                if better:
                     cand.time = tp
                     cand.kind = ev.PAIR
                     cand.partner = j
