@@ -355,16 +355,33 @@ def _chain_kernel():
             o = picked[p]
             a = offsets[o]
             thr = threshold[p]
-            m = 0  # the frequent items (known rate at or above the threshold), compacted into scratch
+            # the frequent items (known rate at or above the threshold), compacted into scratch in
+            # increasing x (insertion sort), and the largest radius among them
+            m = 0
+            r_max = 0.0
             for k in range(a, offsets[o + 1]):
                 if rate[k] >= thr:  # NaN (unknown) fails
-                    scratch[a + m] = k
+                    x = pos[k, 0]
+                    s = m
+                    while s > 0:
+                        if pos[scratch[a + s - 1], 0] <= x:
+                            break
+                        scratch[a + s] = scratch[a + s - 1]
+                        s -= 1
+                    scratch[a + s] = k
                     parent[a + m] = m
+                    r_max = ti.max(r_max, radius[k])
                     m += 1
+            # no link reaches further in x than (2 r_max)(1 + gap), which bounds every pair's reach
+            # (rounding is monotone) while the rounded distance is at least the rounded |dx|: the
+            # scan along x stops there with exactly the links of the full double loop
+            reach_max = (r_max + r_max) * (1.0 + gap)
             for u in range(m):  # union of every linked pair (links within contact, widened by gap)
                 i = scratch[a + u]
                 for v in range(u + 1, m):
                     j = scratch[a + v]
+                    if pos[j, 0] - pos[i, 0] >= reach_max:
+                        break
                     dx = pos[i, 0] - pos[j, 0]
                     dy = pos[i, 1] - pos[j, 1]
                     if ti.sqrt(dx * dx + dy * dy) < (radius[i] + radius[j]) * (1.0 + gap):
