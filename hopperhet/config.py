@@ -280,9 +280,9 @@ class Run:
     pack into it, :func:`hopperhet.engine.engine.packing_capacity`); results do not depend on it.
     ``sort_disks``: whether the engine re-sorts the disks in memory into cell order at every
     synchronisation (:mod:`hopperhet.engine.ordering`; ``auto``: above SORT_MIN_N disks, where
-    it pays); a disk keeps its index in the files either way.  In the tests (a box and a hopper)
-    the sorted run's frames are bitwise the unsorted run's; an exact tie between two events'
-    times, which the calendar breaks by place in memory, could make them differ.
+    it pays); a disk keeps its index in the files either way, and the trajectory is the same:
+    exact ties between two events' times are broken by that index, not by the place in memory,
+    so the sorted run's frames are bitwise the unsorted run's (tests/test_ordering.py).
     """
 
     total_time: float = 1000.0
