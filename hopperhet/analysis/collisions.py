@@ -245,12 +245,12 @@ def cross_correlations(pairs, origins: Origins, l_values: np.ndarray, *, box: st
     y_all = box_means(ys)
     n_x = len(xs[0])  # the same for every pair: the rate and its null_samples shuffles
     per_all = _moments(x_all, y_all, np.repeat(np.arange(len(pairs)), n_x), sub.offsets)
+    blocks = np.array_split(np.arange(len(picked)), max(min(n_blocks, len(picked)), 1))
     results = []
     for p in range(len(pairs)):
         per = per_all[p * n_x:(p + 1) * n_x]
         total = per.sum(axis=1)
         C = _corr(total[0])
-        blocks = np.array_split(np.arange(len(picked)), max(min(n_blocks, len(picked)), 1))
         err = np.full(l_values.size, np.nan)
         if len(blocks) > 1:
             jack = np.array([_corr(total[0] - per[0, b].sum(axis=0)) for b in blocks])

@@ -55,11 +55,11 @@ def build(e) -> SimpleNamespace:
         s = k ^ 1
         sw = tree[s]
         st = tree_t[s]
-        sib_first = False  # at a tie: the sibling's disk before k's
+        sib_first = False  # at a tie: the sibling's disk before k's, or k's before the sibling's
         own_first = False
         if st == tw:
             sib_first = lower(sw, w)
-            own_first = lower(w, sw)
+            own_first = not sib_first  # where this differs from lower(w, sw), an empty leaf decides
         # the winner's rule with k as the left child (the sibling is b) and as the right one (k is b)
         sib_if_left = (sw >= 0) & ((w < 0) | (st < tw) | sib_first)
         own_if_right = (w >= 0) & ((sw < 0) | (tw < st) | own_first)
