@@ -247,6 +247,22 @@ def test_build_origins_gathers_what_numpy_indexing_gives(taichi_runtime):
     assert all(a.dtype == np.int32 for a in (got.offsets, got.origin, got.disk, got.frame, got.end))
 
 
+def test_order_within_origins_is_lexsort(taichi_runtime):
+    """Origins.order_within is np.lexsort((keys, origin)), ties kept in item order, also for
+    integer keys and an empty origin."""
+    from hopperhet.analysis.origins import build_origins
+
+    rng = np.random.default_rng(6)
+    f, n = 19, 60
+    in_a = rng.random((f, n)) < 0.7
+    in_a[4] = False
+    origins = build_origins(in_a, np.full((f, n), f - 1, np.int32), rng.normal(size=(f, n, 2)),
+                            np.array([0, 2, 4, 9, 17], np.int32))
+    for keys in (np.round(rng.normal(size=origins.n_items), 1),  # many ties
+                 rng.integers(0, 2**63, origins.n_items, dtype=np.uint64)):
+        assert np.array_equal(origins.order_within(keys), np.lexsort((keys, origins.origin)))
+
+
 def test_static_map_is_bincounts_to_the_bit(taichi_runtime):
     """The map's per-cell means are np.bincount's (sums in item order), each sample's cell is
     np.searchsorted's, and censored samples stay NaN."""

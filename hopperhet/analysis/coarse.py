@@ -486,13 +486,13 @@ def _shift(box: str, region) -> bool:
 
 def _common_args(tau, ncross, origins: Origins, l_half, region):
     inv_step = 1.0 / (l_half[1] - l_half[0]) if l_half.size > 1 else 0.0
-    by_y = np.lexsort((origins.position[:, 1], origins.origin))  # y order within each origin
+    by_y = origins.order_within(origins.position[:, 1])  # y order within each origin
     x_sorted = np.ascontiguousarray(origins.position[by_y, 0])
     y_sorted = np.ascontiguousarray(origins.position[by_y, 1])
     ncross = np.ascontiguousarray(ncross, dtype=np.int32)
     bounds = np.asarray((0.0, 0.0, 0.0, 0.0) if region is None else region, dtype=np.float64)
     return (origins.position, np.ascontiguousarray(tau), ncross, origins.origin, origins.offsets, x_sorted, y_sorted,
-            ncross[by_y], np.ascontiguousarray(tau[by_y]).ravel(), l_half, inv_step, bounds)
+            ncross[by_y], np.take(tau, by_y, axis=0).ravel(), l_half, inv_step, bounds)
 
 
 # ------------------------------------------------------------------------ xi, r_c, xi*

@@ -231,14 +231,20 @@ def cross_correlations(pairs, origins: Origins, l_values: np.ndarray, *, box: st
     def box_means(fields):
         """[n_sub, len(fields), nl] box means over each field's known items of its origin, every
         picked origin at once; one launch for fields with the same known items."""
-        out = np.empty((sub.n_items, len(fields), l_values.size))
         groups: dict[bytes, list[int]] = {}
         for k, f in enumerate(fields):
             groups.setdefault(np.packbits(np.isfinite(f)).tobytes(), []).append(k)
-        for cols in groups.values():
+
+        def means(cols):
             stack = np.stack([fields[k] for k in cols], axis=1)
             known = np.isfinite(stack[:, 0]).astype(np.int32) * len(cols)
-            out[:, cols, :] = coarse.coarse_values_all(stack, known, sub, l_values, box=box, region=region)
+            return coarse.coarse_values_all(stack, known, sub, l_values, box=box, region=region)
+
+        if len(groups) == 1:
+            return means(next(iter(groups.values())))  # every field, in order: no copy
+        out = np.empty((sub.n_items, len(fields), l_values.size))
+        for cols in groups.values():
+            out[:, cols, :] = means(cols)
         return out
 
     x_all = box_means([x for group in xs for x in group])

@@ -40,7 +40,7 @@ def shuffled_tau(tau: np.ndarray, ncross: np.ndarray, origins: Origins, seed: in
     ids = np.arange(n_items, dtype=np.uint64) if item_ids is None else np.asarray(item_ids, dtype=np.uint64)
     total = n_items if n_total is None else int(n_total)
     keys = hash64(seed, STREAM_NULL, np.uint64(sample) * np.uint64(total) + ids)
-    order = np.lexsort((keys, origins.origin))  # grouped by origin, random within each
+    order = origins.order_within(keys)  # grouped by origin, random within each
     out = np.array(tau, dtype=np.float64, copy=True)
     ncross_order = ncross[order]
     for q in range(tau.shape[1]):

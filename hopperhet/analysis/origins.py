@@ -45,6 +45,16 @@ class Origins:
         """[n_t0] number of disks in A at each origin."""
         return np.diff(self.offsets)
 
+    def order_within(self, keys: np.ndarray) -> np.ndarray:
+        """[n_items] item indices, grouped by origin as stored, each origin's items in the stable
+        order of ``keys`` [n_items]: ``np.lexsort((keys, origin))``, one short sort per origin
+        instead of a sort of everything (the items are already grouped)."""
+        keys = np.asarray(keys)
+        order = np.empty(self.n_items, np.int64)
+        for lo, hi in zip(self.offsets[:-1].tolist(), self.offsets[1:].tolist()):
+            order[lo:hi] = lo + np.argsort(keys[lo:hi], kind="stable")
+        return order
+
 
 def origin_frames(n_frames: int, stride: int) -> np.ndarray:
     """t0 = 0, stride, 2 stride, ... < F - 1 (an origin needs at least one later frame)."""
