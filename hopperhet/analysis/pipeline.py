@@ -158,7 +158,9 @@ def extended_follow_region(profile: Profile, region, tolerance: float, margin: f
 @dataclass(frozen=True)
 class Prepared:
     """What every later stage needs: region A (and where it came from), v_f [F, 2],
-    flow-subtracted steps [N, F, 2] (disk-major), the sampled origins and where disks are followed."""
+    flow-subtracted steps [N, F, 2] (disk-major), the sampled origins, where disks are followed
+    and the masks the origins came from (kept, 50 MB at paper scale, for the chains' per-frame
+    items)."""
 
     region: tuple[float, float, float, float]
     region_source: str
@@ -166,6 +168,8 @@ class Prepared:
     steps: np.ndarray
     origins: Origins
     followed: np.ndarray  #: [F, N] bool, flow.step_ok: disk followed from frame f-1 into f
+    in_a: np.ndarray  #: [F, N] bool, disk present and in A at frame f
+    ends: np.ndarray  #: [F, N] i32, flow.segment_ends of ``followed``
     follow_region: tuple[float, float, float, float]
     profile: dict  #: the region's row profile (region.Profile.to_dict)
     checks: dict  #: region.check_region of A
@@ -211,8 +215,8 @@ def prepare(traj: Trajectory, settings: AnalysisSettings) -> Prepared:
     origins = build_origins(in_a, ends, traj.positions, t0_frames)
     if origins.n_items == 0:
         raise AnalysisError(f"no disk is present in the region {region} at any time origin", option="region")
-    return Prepared(region, region_source, v_f, steps, origins, ok, tuple(region if follow is None else follow),
-                    profile.to_dict(), checks)
+    return Prepared(region, region_source, v_f, steps, origins, ok, in_a, ends,
+                    tuple(region if follow is None else follow), profile.to_dict(), checks)
 
 
 def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, progress: Progress | None = None,
@@ -503,10 +507,8 @@ def _chain_persistence(traj: Trajectory, prep: Prepared, settings: AnalysisSetti
     then the membership autocorrelation over lags up to max(20, 4 x the collision window)
     frames (at most a quarter of the record) from starts every ``stride`` frames, the lifetime
     where it falls to 1/e and the lifetime beyond the counting noise (collisions.persistence)."""
-    present = traj.present_mask()
-    in_a = in_region(traj.positions, prep.region) & present
     frames = np.arange(traj.n_frames - 1)
-    items = build_origins(in_a, flow.segment_ends(prep.followed), traj.positions, frames)
+    items = build_origins(prep.in_a, prep.ends, traj.positions, frames)
     rate = collisions_mod.collision_rates(traj.collisions, traj.times, items, 1)
     smap = static.static_map(rate[:, None], items, prep.region, settings.static_cell, explained=False)
     bare = rate - smap.per_item[:, 0]
