@@ -253,14 +253,15 @@ def test_order_within_origins_is_lexsort(taichi_runtime):
     from hopperhet.analysis.origins import build_origins
 
     rng = np.random.default_rng(6)
-    f, n = 19, 60
-    in_a = rng.random((f, n)) < 0.7
-    in_a[4] = False
-    origins = build_origins(in_a, np.full((f, n), f - 1, np.int32), rng.normal(size=(f, n, 2)),
-                            np.array([0, 2, 4, 9, 17], np.int32))
-    for keys in (np.round(rng.normal(size=origins.n_items), 1),  # many ties
-                 rng.integers(0, 2**63, origins.n_items, dtype=np.uint64)):
-        assert np.array_equal(origins.order_within(keys), np.lexsort((keys, origins.origin)))
+    f = 19
+    for n, t0 in ((400, [0, 2, 4, 9, 17]), (20, range(f - 1))):  # few large origins (sorted one by one), many small
+        in_a = rng.random((f, n)) < 0.7
+        in_a[4] = False
+        origins = build_origins(in_a, np.full((f, n), f - 1, np.int32), rng.normal(size=(f, n, 2)),
+                                np.array(t0, np.int32))
+        for keys in (np.round(rng.normal(size=origins.n_items), 1),  # many ties
+                     rng.integers(0, 2**63, origins.n_items, dtype=np.uint64)):
+            assert np.array_equal(origins.order_within(keys), np.lexsort((keys, origins.origin)))
 
 
 def test_static_map_is_bincounts_to_the_bit(taichi_runtime):

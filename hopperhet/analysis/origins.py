@@ -50,6 +50,8 @@ class Origins:
         order of ``keys`` [n_items]: ``np.lexsort((keys, origin))``, one short sort per origin
         instead of a sort of everything (the items are already grouped)."""
         keys = np.asarray(keys)
+        if self.n_t0 * 64 > self.n_items:  # many small origins: one sort costs less than the loop
+            return np.lexsort((keys, self.origin))
         order = np.empty(self.n_items, np.int64)
         for lo, hi in zip(self.offsets[:-1].tolist(), self.offsets[1:].tolist()):
             order[lo:hi] = lo + np.argsort(keys[lo:hi], kind="stable")
