@@ -264,6 +264,46 @@ def test_order_within_origins_is_lexsort(taichi_runtime):
             assert np.array_equal(origins.order_within(keys), np.lexsort((keys, origins.origin)))
 
 
+def test_shared_neighbour_bins_leave_every_pass_bitwise_the_same(taichi_runtime):
+    """Inside shared_neighbour_bins the first pass over some origins stores its bins and a later
+    pass over the same origins (another field, another censoring, every r) reads them, with
+    bitwise the results of passes that bin anew; a pass with another l grid bins anew."""
+    from hopperhet.analysis import coarse
+    from hopperhet.analysis.origins import build_origins
+    from hopperhet.analysis.relaxation import mean_per_origin
+
+    rng = np.random.default_rng(7)
+    f, n, region = 12, 150, (0.0, 6.0, 0.0, 9.0)
+    positions = np.stack([rng.uniform(0, 6, (f, n)), rng.uniform(0, 9, (f, n))], axis=2)
+    origins = build_origins(np.ones((f, n), bool), np.full((f, n), f - 1, np.int32), positions,
+                            np.arange(0, f, 3, dtype=np.int32))
+    l_values = np.arange(1.0, 6.5, 0.5)
+    blocks = np.zeros(origins.n_t0, np.int32)
+
+    def field(nr):
+        ncross = rng.integers(0, nr + 1, origins.n_items).astype(np.int32)
+        tau = rng.exponential(size=(origins.n_items, nr))
+        tau[np.arange(nr)[None, :] >= ncross[:, None]] = np.nan
+        return tau, ncross
+
+    def sums(tau, ncross, l=l_values):
+        s = coarse.coarse_sums(tau, ncross, mean_per_origin(tau, origins), origins, l, blocks, 1, box="shift",
+                               region=region, chunk_items=200)
+        return s.numerator, s.null_numerator, s.hist
+
+    a, b, c = field(5), field(3), field(2)
+    alone = [sums(*a), sums(*b), coarse.coarse_values_all(*c, origins, l_values, box="shift", region=region),
+             sums(*a, l=l_values[:-2])]
+    with coarse.shared_neighbour_bins():
+        shared = [sums(*a), sums(*b), coarse.coarse_values_all(*c, origins, l_values, box="shift", region=region),
+                  sums(*a, l=l_values[:-2])]
+        assert len(coarse._shared_bins.get()["stored"]) == 2  # one set per l grid
+    for x, y in zip(alone, shared):
+        for u, v in zip(x if isinstance(x, tuple) else (x,), y if isinstance(y, tuple) else (y,)):
+            assert np.array_equal(u, v, equal_nan=True)
+    assert coarse._shared_bins.get() is None
+
+
 def test_static_map_is_bincounts_to_the_bit(taichi_runtime):
     """The map's per-cell means are np.bincount's (sums in item order), each sample's cell is
     np.searchsorted's, and censored samples stay NaN."""

@@ -42,13 +42,18 @@ under both rules; for a slid box the smallest half side that holds the disk is c
 and adds the disk's crossed tau values to that bin; cumulative sums over bins then give every
 l at once, with no search per l.  A centre needs r only where it is itself uncensored
 (q < ncross), so it stops there (the maps, which show every r, do not).  The work is
-O(n_A^2 nr) per origin.  Each centre writes only its own values; a second kernel, parallel
-over (origin, l), sums each origin's squared deviations (and their null expectation) over its
-centres in a fixed order and fills the histograms; the per-origin sums are added into their
-blocks in origin order, so results depend neither on the thread count nor on ``chunk_items``.
+O(n_A^2 nr) per origin; inside :func:`shared_neighbour_bins` later passes over the same
+origins and l grid read the bins the first one stored.  Each centre writes only its own
+values; a second kernel, parallel over (origin, l), sums each origin's squared deviations (and
+their null expectation) over its centres in a fixed order and fills the histograms; the
+per-origin sums are added into their blocks in origin order, so results depend neither on the
+thread count nor on ``chunk_items``.
 """
 
+import contextlib
+import contextvars
 import functools
+import hashlib
 from dataclasses import dataclass
 from typing import Callable
 
@@ -106,10 +111,13 @@ def _kernels(shift: bool):
                            inv_step: ti.f64, bounds: nd(dtype=ti.f64, ndim=1), own_index: ti.i32,
                            first: ti.i32, count: ti.i32, all_r: ti.i32, out: nd(dtype=ti.f64, ndim=1),
                            cnt: nd(dtype=ti.i32, ndim=1), run: nd(dtype=ti.f64, ndim=1), bins: nd(dtype=ti.i32, ndim=1),
-                           n_c: ti.i32, n_w: ti.i32):
+                           n_c: ti.i32, n_w: ti.i32, cache_mode: ti.i32, cache_lo: nd(dtype=ti.i32, ndim=1),
+                           cache_m: nd(dtype=ti.i32, ndim=1), cache_bins: nd(dtype=ti.i8, ndim=1)):
         # flat C-order arrays (a row's offset computed once, not per element): tau_sorted
         # [n_items, nr], out [nl, n_c, nr], cnt [nl, n_c, nr + 1], run [count, 2, nr], bins
         # [count, n_w].  Centre c writes only its own rows: plain stores, no atomics.
+        # cache_mode (NeighbourBins): 0 bin the neighbours, 1 bin them and store the window and
+        # the bins of item k (cache_lo, cache_m [n_items], cache_bins [n_items, n_w]), 2 read them.
         nr = tau.shape[1]
         nl = l_half.shape[0]
         x0, x1, y0, y1 = bounds[0], bounds[1], bounds[2], bounds[3]
@@ -127,46 +135,58 @@ def _kernels(shift: bool):
                     out[row_o + q] = 0.0
                 for q in range(nq + 1):
                     cnt[row_c + q] = 0
-            t = origin[k]
-            xk = pos[k, 0]
-            yk = pos[k, 1]
-            l0 = l_half[0]
-            # the largest box holds every smaller one (boxes are nested in l): its y extent
-            h_max = l_half[nl - 1]
-            y_lo = yk - h_max
-            y_hi = yk + h_max
-            if ti.static(shift):
-                if 2.0 * h_max >= y1 - y0:
-                    y_lo, y_hi = y0, y1
-                else:
-                    y_lo = ti.min(ti.max(yk - h_max, y0), y1 - 2.0 * h_max)
-                    y_hi = y_lo + 2.0 * h_max
-                y_lo = ti.min(y_lo, yk)  # the centre always (its own bin is 0, whatever the round-off)
-                y_hi = ti.max(y_hi, yk)
-            # the disks of origin t with y_lo <= y <= y_hi: a window of the y-sorted list
-            lo = offsets[t]
-            hi = offsets[t + 1]
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if y_sorted[mid] < y_lo:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            jj = lo
-            # first every neighbour's bin, into the centre's row of bins, then the adds: the
-            # binning's long chain of arithmetic then feeds no address, and successive
-            # neighbours overlap (positions, ncross and tau copied in y order: they stream)
             row_b = c * n_w
+            lo = 0
             m = 0
-            while jj < offsets[t + 1] and y_sorted[jj] <= y_hi:
-                d = 0.0
+            if cache_mode == 2:  # the window and bins that an earlier pass over these origins stored
+                lo = cache_lo[k]
+                m = cache_m[k]
+                for s in range(m):
+                    bins[row_b + s] = ti.cast(cache_bins[k * n_w + s], ti.i32)
+            else:
+                t = origin[k]
+                xk = pos[k, 0]
+                yk = pos[k, 1]
+                l0 = l_half[0]
+                # the largest box holds every smaller one (boxes are nested in l): its y extent
+                h_max = l_half[nl - 1]
+                y_lo = yk - h_max
+                y_hi = yk + h_max
                 if ti.static(shift):
-                    d = ti.max(slid_half(xk, x_sorted[jj], x0, x1), slid_half(yk, y_sorted[jj], y0, y1))
-                else:
-                    d = ti.max(ti.abs(x_sorted[jj] - xk), ti.abs(y_sorted[jj] - yk))
-                bins[row_b + m] = centred_bin(d, l_half, l0, inv_step)
-                m += 1
-                jj += 1
+                    if 2.0 * h_max >= y1 - y0:
+                        y_lo, y_hi = y0, y1
+                    else:
+                        y_lo = ti.min(ti.max(yk - h_max, y0), y1 - 2.0 * h_max)
+                        y_hi = y_lo + 2.0 * h_max
+                    y_lo = ti.min(y_lo, yk)  # the centre always (its own bin is 0, whatever the round-off)
+                    y_hi = ti.max(y_hi, yk)
+                # the disks of origin t with y_lo <= y <= y_hi: a window of the y-sorted list
+                lo = offsets[t]
+                hi = offsets[t + 1]
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if y_sorted[mid] < y_lo:
+                        lo = mid + 1
+                    else:
+                        hi = mid
+                jj = lo
+                # first every neighbour's bin, into the centre's row of bins, then the adds: the
+                # binning's long chain of arithmetic then feeds no address, and successive
+                # neighbours overlap (positions, ncross and tau copied in y order: they stream)
+                while jj < offsets[t + 1] and y_sorted[jj] <= y_hi:
+                    d = 0.0
+                    if ti.static(shift):
+                        d = ti.max(slid_half(xk, x_sorted[jj], x0, x1), slid_half(yk, y_sorted[jj], y0, y1))
+                    else:
+                        d = ti.max(ti.abs(x_sorted[jj] - xk), ti.abs(y_sorted[jj] - yk))
+                    bins[row_b + m] = centred_bin(d, l_half, l0, inv_step)
+                    m += 1
+                    jj += 1
+                if cache_mode == 1:
+                    cache_lo[k] = lo
+                    cache_m[k] = m
+                    for s in range(m):
+                        cache_bins[k * n_w + s] = ti.cast(bins[row_b + s], ti.i8)
             for s in range(m):
                 b = bins[row_b + s]
                 if b < nl:
@@ -353,6 +373,33 @@ def _chunks(origins: Origins, chunk_items: int):
             yield start, k
 
 
+#: Bytes of neighbour bins a value pass may keep for later passes (:func:`shared_neighbour_bins`).
+SHARED_BINS_BYTES = 64 << 20
+_shared_bins: contextvars.ContextVar = contextvars.ContextVar("hopperhet_shared_bins", default=None)
+
+
+@contextlib.contextmanager
+def shared_neighbour_bins(max_bytes: int = SHARED_BINS_BYTES):
+    """Inside the block, value passes over the same origins, l grid and box bin each (centre,
+    neighbour) pair once: the first stores every centre's window and its neighbours' bins (a
+    byte each; a pass with more than ``max_bytes`` of them does not), later ones read them.  The
+    bins depend only on the positions, so every result is bitwise the same.  run_analysis's
+    passes on every m-th origin (the null's, chi_4's and the cross-correlations') share one set."""
+    token = _shared_bins.set({"max_bytes": int(max_bytes), "stored": {}})
+    try:
+        yield
+    finally:
+        _shared_bins.reset(token)
+
+
+def _bins_key(origins: Origins, l_half: np.ndarray, box: str, region) -> bytes:
+    h = hashlib.blake2b(digest_size=16)
+    for a in (origins.offsets, origins.position, l_half):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr((box, None if region is None else tuple(float(v) for v in region))).encode())
+    return h.digest()
+
+
 class _ValuePass:
     """The value kernel over chunks of whole origins (:func:`_chunks`, at most ``chunk_cap``
     centres), with its work arrays: after :meth:`run`, ``out`` [nl, chunk_cap + 1, nr] holds the
@@ -371,12 +418,29 @@ class _ValuePass:
         self.cnt = np.empty((nl, self.n_c, nr + 1), np.int32)
         self.run_ = np.empty((chunk_cap, 2, nr))
         self.bins = np.empty((chunk_cap, int(origins.counts().max(initial=1))), np.int32)  # neighbours' bins
+        # the shared bins (shared_neighbour_bins): 0 none, 1 store them, 2 read them
+        self.cache_mode, self._key = 0, None
+        self.cache = (np.zeros(1, np.int32), np.zeros(1, np.int32), np.zeros(1, np.int8))
+        shared, n, n_w = _shared_bins.get(), origins.n_items, self.bins.shape[1]
+        if shared is not None and nl < 127 and 0 < n * n_w <= min(shared["max_bytes"], 2**31 - 1):
+            key = _bins_key(origins, l_half, box, region)
+            if key in shared["stored"]:
+                self.cache_mode, self.cache = 2, shared["stored"][key]
+            else:
+                self.cache_mode, self._key = 1, key
+                self.cache = (np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n * n_w, np.int8))
 
     def run(self, first: int, count: int, all_r: bool) -> None:
         """Centres first .. first + count - 1 (whole origins); every r with ``all_r``, else each
         centre's uncensored r only."""
         self.kernel(*self.args, self.own, first, count, int(all_r), self.out.ravel(), self.cnt.ravel(),
-                    self.run_.ravel(), self.bins.ravel(), self.n_c, self.bins.shape[1])
+                    self.run_.ravel(), self.bins.ravel(), self.n_c, self.bins.shape[1], self.cache_mode, *self.cache)
+
+    def finish(self) -> None:
+        """After :meth:`run` has covered every item: offer the stored bins to later passes."""
+        shared = _shared_bins.get()
+        if self.cache_mode == 1 and shared is not None:
+            shared["stored"][self._key] = self.cache
 
 
 def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origins: Origins,
@@ -432,6 +496,7 @@ def coarse_sums(tau: np.ndarray, ncross: np.ndarray, tau_bar: np.ndarray, origin
         done += count
         if progress is not None:
             progress(done / max(origins.n_items, 1))
+    values.finish()
     if own < 0:
         np.add.at(den, block_of_origin, origin_statistics(tau, origins, tau_bar)["ss"])
     if own >= 0:
@@ -457,6 +522,7 @@ def coarse_values_all(tau: np.ndarray, ncross: np.ndarray, origins: Origins, l_v
             first, count = int(origins.offsets[o0]), int(origins.offsets[o1] - origins.offsets[o0])
             pass_.run(first, count, all_r=True)
             values[first:first + count] = pass_.out[:, :count].transpose(1, 2, 0)
+        pass_.finish()
     if uniq.size != l_values.size or np.any(order != np.arange(l_values.size)):  # back from the sorted, distinct l
         result = np.empty((n, nr, l_values.size))
         result[:, :, order] = values[:, :, inverse]

@@ -226,11 +226,16 @@ def run_analysis(traj: Trajectory, settings: AnalysisSettings | None = None, *, 
     ``threads`` sets Taichi's CPU threads if Taichi is not initialised yet (results do not
     depend on it).  ``input_sha256`` is recorded in the result.
     """
+    settings = AnalysisSettings() if settings is None else settings
+    with coarse.shared_neighbour_bins():  # the passes on every m-th origin bin each pair once
+        return _run_analysis(traj, settings, _Reporter(progress), threads, input_sha256)
+
+
+def _run_analysis(traj: Trajectory, settings: AnalysisSettings, report: _Reporter, threads: int | None,
+                  input_sha256: str) -> AnalysisResult:
     from .. import __version__
     from ._taichi import ensure_taichi
 
-    settings = AnalysisSettings() if settings is None else settings
-    report = _Reporter(progress)
     ensure_taichi(threads)
     report.stage("flow")
     prep = prepare(traj, settings)
