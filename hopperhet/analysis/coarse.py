@@ -116,7 +116,7 @@ def _kernels(shift: bool):
         # flat C-order arrays (a row's offset computed once, not per element): tau_sorted
         # [n_items, nr], out [nl, n_c, nr], cnt [nl, n_c, nr + 1], run [count, 2, nr], bins
         # [count, n_w].  Centre c writes only its own rows: plain stores, no atomics.
-        # cache_mode (NeighbourBins): 0 bin the neighbours, 1 bin them and store the window and
+        # cache_mode (shared_neighbour_bins): 0 bin the neighbours, 1 bin them and store the window and
         # the bins of item k (cache_lo, cache_m [n_items], cache_bins [n_items, n_w]), 2 read them.
         nr = tau.shape[1]
         nl = l_half.shape[0]
